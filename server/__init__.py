@@ -1,0 +1,3 @@
+"""graspd: uncalibrated active-stereo reach-and-grasp daemon."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,1 @@
+"""Device drivers: one folder per device family, each speaking its real byte protocol."""

@@ -1,0 +1,1 @@
+"""Byte-level emulators of the rig's serial devices, one module per protocol."""
