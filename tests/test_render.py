@@ -27,15 +27,13 @@ AXES = (100.0, 100.0, 300.0)
 def _scene(obj_xyz=(300.0, 0.0, 40.0), grip_xyz=(245.0, 25.0, 55.0), opening=32.0):
     obj = SceneObject(position=np.array(obj_xyz))
     p = np.array(grip_xyz)
-    solids = post_solid(obj) + [body_solid(obj, obj.position, True)]
+    solids = [*post_solid(obj), body_solid(obj, obj.position, True)]
     solids += gripper_solids(p, math.atan2(p[1], p[0]), 0, 0, opening, GripperGeometry())
     return obj, solids
 
 
 @pytest.mark.parametrize("side", ["left", "right"])
-@pytest.mark.parametrize(
-    "obj_xyz", [(300.0, 0.0, 40.0), (260.0, -60.0, 20.0), (340.0, 70.0, 90.0)]
-)
+@pytest.mark.parametrize("obj_xyz", [(300.0, 0.0, 40.0), (260.0, -60.0, 20.0), (340.0, 70.0, 90.0)])
 def test_top_face_centroid_matches_projection(side: str, obj_xyz) -> None:
     head = HeadParams()
     obj, solids = _scene(obj_xyz)
@@ -72,7 +70,7 @@ def test_occlusion_gripper_hides_object() -> None:
     obj = SceneObject(position=np.array([300.0, 0.0, 40.0]))
     pan, tilt = aim_angles(head, "left", obj.top_centre, AXES)
     cam = camera(head, "left", pan, tilt, AXES)
-    solids = post_solid(obj) + [body_solid(obj, obj.position, True)]
+    solids = [*post_solid(obj), body_solid(obj, obj.position, True)]
     # The gripper body right above the object covers it in the image.
     over = obj.top_centre + np.array([37.0, 0.0, 60.0])
     solids += gripper_solids(over, 0.0, 0.0, 0.0, 10.0, GripperGeometry())

@@ -51,7 +51,9 @@ class SimRig:
         self.ptu_right = PtuEmulator(self.clock, seed + 2, pan_zero_rad=zr_p, tilt_zero_rad=zr_t)
         self.stand = IselEmulator(self.clock, seed + 3, start_mm=stand_axes_mm)
         self.arm = MovemasterEmulator(self.clock, seed + 4, kin_error_scale=kin_error_scale)
-        self.world = World(head or HeadParams(), self.ptu_left, self.ptu_right, self.stand, self.arm)
+        self.world = World(
+            head or HeadParams(), self.ptu_left, self.ptu_right, self.stand, self.arm
+        )
         self.world.place_object(obj or SceneObject(position=np.array([300.0, 0.0, 40.0])))
         self.arm.jaw_stop = self.world.jaw_stop
         imaging = imaging or ImagingParams()
