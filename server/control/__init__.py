@@ -1,0 +1,1 @@
+"""Controllers (pure) and the asyncio loops that run them on the daemon's devices."""

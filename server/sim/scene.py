@@ -35,12 +35,12 @@ LABEL_OTHER = 6
 class GripperGeometry:
     """The jaws as built (the controller knows G_l and the commanded opening only)."""
 
-    stripe_length_mm: float = 30.0
+    stripe_length_mm: float = 32.0
     """G_l: length of each white stripe."""
     stripe_width_mm: float = 4.0
     jaw_length_mm: float = 34.0
     jaw_thickness_mm: float = 4.0
-    jaw_height_mm: float = 10.0
+    jaw_height_mm: float = 18.0
     """From the stripe (top edge) down to the jaw tip."""
 
 

@@ -1,0 +1,105 @@
+"""The grasp controller: eq 8's proportional look-and-move step and the ballistic grasp.
+
+Pure: it turns estimates into arm targets. ``server.control.loops`` runs it on devices.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+
+from server.pipeline.paper import control_step
+
+
+class Outcome(StrEnum):
+    SUCCEEDED = "succeeded"
+    LOST_TARGET = "lost_target"
+    UNREACHABLE = "unreachable"
+    TIMED_OUT = "timed_out"
+    CANCELLED = "cancelled"
+    FAULTED = "faulted"
+    FAILED = "failed"
+    """The grasp ran but the object was not held after the lift."""
+
+
+@dataclass(frozen=True)
+class GraspParams:
+    gains: tuple[float, float, float] = (0.7, 0.7, 0.7)
+    """K_x, K_y, K_z of eq 8 (each < 1)."""
+    d_x_mm: float = 40.0
+    """D_x: the reference point's offset before the object, toward the base."""
+    tolerance_mm: float = 1.0
+    """Stop when every axis is within this of the reference point."""
+    max_repetitions: int = 30
+    max_step_mm: float = 80.0
+    """Longest single approach move (a wrong estimate cannot throw the arm far)."""
+    stripe_length_mm: float = 32.0
+    """G_l: the stripes' known length."""
+    jaw_open_mm: float = 32.0
+    """G_w during the approach (the paper's maximum opening)."""
+    jaw_depth_mm: float = 18.0
+    """How far the jaws reach below P (a fact of the gripper, like G_l)."""
+    clearance_mm: float = 30.0
+    """Height above the object for the move over it."""
+    grasp_margin_mm: float = 8.0
+    """Opening beyond the object's estimated size before closing."""
+    lift_mm: float = 50.0
+    z_min_mm: float = 20.0
+    """Lowest P the arm's workspace admits (table clearance)."""
+    grasp_height_mm: float = 2.0
+    """P this far above the object point at the grasp (the jaws then straddle it)."""
+
+
+def radial(xy: np.ndarray) -> np.ndarray:
+    """Unit horizontal direction from the base to ``xy`` (the gripper's axis, no wrist yaw)."""
+    r = math.hypot(float(xy[0]), float(xy[1]))
+    return np.array([xy[0] / r, xy[1] / r, 0.0]) if r > 1e-9 else np.array([1.0, 0.0, 0.0])
+
+
+@dataclass(frozen=True)
+class Step:
+    error: np.ndarray
+    """Estimated P minus the reference point, negated: reference − P per axis (mm)."""
+    command: np.ndarray
+    """The move eq 8 asks for (mm), after the step limit."""
+    reached: bool
+
+
+def approach_step(delta: np.ndarray, arm_xyz: np.ndarray, p: GraspParams) -> Step:
+    """Eq 8 toward the reference point D_x before the object, along the gripper's axis."""
+    u = radial(arm_xyz + delta)
+    error = delta - p.d_x_mm * u
+    reached = bool(np.all(np.abs(error) <= p.tolerance_mm))
+    cmd = control_step(delta, p.gains, p.d_x_mm, u)
+    n = float(np.linalg.norm(cmd))
+    if n > p.max_step_mm:
+        cmd = cmd * (p.max_step_mm / n)
+    return Step(error, cmd, reached)
+
+
+@dataclass(frozen=True)
+class BallisticPlan:
+    above: np.ndarray
+    """P right over the object, with clearance."""
+    grasp: np.ndarray
+    """P where the jaws straddle the object."""
+    lift: np.ndarray
+    opening_mm: float
+    """Jaw opening before closing: the object's size plus the margin."""
+
+
+def ballistic_plan(
+    arm_xyz: np.ndarray, delta: np.ndarray, object_size_mm: float | None, p: GraspParams
+) -> BallisticPlan:
+    """The open-loop grasp (the paper's section 6): over the object, down, open, close, lift."""
+    o = arm_xyz + delta
+    above = np.array([o[0], o[1], max(o[2] + p.clearance_mm, arm_xyz[2])])
+    z = max(o[2] + p.grasp_height_mm, p.z_min_mm)
+    grasp = np.array([o[0], o[1], z])
+    lift = grasp + np.array([0.0, 0.0, p.lift_mm])
+    size = object_size_mm if object_size_mm and math.isfinite(object_size_mm) else 20.0
+    opening = min(p.jaw_open_mm, size + p.grasp_margin_mm)
+    return BallisticPlan(above, grasp, lift, opening)

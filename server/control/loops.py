@@ -1,0 +1,339 @@
+"""The asyncio loops that run the controllers on the daemon's devices.
+
+Vergence is always on (a background task), and hands the head over to the grasp loop
+while a grasp runs: the paper's sequence is look, estimate, move the arm, then let the
+verging loop re-centre the object before the next look. The very same objects serve the
+daemon and the experiment harness.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from server.control.grasp import (
+    GraspParams,
+    Outcome,
+    approach_step,
+    ballistic_plan,
+)
+from server.control.vergence import CameraVergence
+from server.devices.arm.base import ArmBase
+from server.devices.camera.base import CameraBase
+from server.devices.errors import DeviceError, LimitError, NotReady
+from server.devices.ptu.base import PanTiltBase
+from server.pipeline.estimator import DisplacementEstimator, StereoObservation
+from server.pipeline.features import FeatureParams, ImageFeatures, extract
+
+log = logging.getLogger("graspd.control")
+SIDES = ("left", "right")
+
+
+@dataclass
+class RigHandles:
+    """The devices the loops drive (the controller sees the rig through these only)."""
+
+    arm: ArmBase
+    ptus: dict[str, PanTiltBase]
+    cameras: dict[str, CameraBase]
+
+
+class GraspError(Exception):
+    def __init__(self, outcome: Outcome, reason: str) -> None:
+        super().__init__(reason)
+        self.outcome = outcome
+        self.reason = reason
+
+
+async def look(
+    rig: RigHandles, after: float, params: FeatureParams, timeout: float = 2.0
+) -> dict[str, ImageFeatures]:
+    """Features of the first frame of each camera exposed after ``after``."""
+    frames = await asyncio.gather(
+        *(rig.cameras[s].wait_frame(after=after, timeout=timeout) for s in SIDES)
+    )
+    loop = asyncio.get_running_loop()
+    feats = await asyncio.gather(
+        *(loop.run_in_executor(None, extract, f.image, params) for f in frames)
+    )
+    return dict(zip(SIDES, feats, strict=True))
+
+
+class VergenceLoop:
+    def __init__(
+        self, rig: RigHandles, params: FeatureParams | None = None, period_s: float = 0.1
+    ) -> None:
+        self.rig = rig
+        self.params = params or FeatureParams()
+        self.period_s = period_s
+        self.enabled = True
+        self.controllers = {s: CameraVergence() for s in SIDES}
+        self._held = 0
+        self._pending: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {}
+        self.last_error_px: dict[str, float | None] = dict.fromkeys(SIDES)
+        self.steps = 0
+
+    def hold(self) -> None:
+        self._held += 1
+
+    def release(self) -> None:
+        self._held = max(0, self._held - 1)
+
+    async def step_once(self, feats: dict[str, ImageFeatures] | None = None) -> bool:
+        """One look-and-correct of both heads; returns True if a head moved."""
+        if feats is None:
+            feats = await look(self.rig, time.monotonic(), self.params)
+        moves = {}
+        for side in SIDES:
+            obj = feats[side].obj
+            ctl = self.controllers[side]
+            if obj is None:
+                self._pending.pop(side, None)
+                self.last_error_px[side] = None
+                continue
+            uv = (float(obj.o[0]), float(obj.o[1]))
+            if side in self._pending:
+                moved, before = self._pending.pop(side)
+                ctl.observe(moved, before, uv)
+            self.last_error_px[side] = ctl.error_px(uv)
+            dpan, dtilt = ctl.step(uv)
+            if dpan or dtilt:
+                moves[side] = (dpan, dtilt)
+                self._pending[side] = ((dpan, dtilt), uv)
+        if not moves:
+            return False
+        await asyncio.gather(
+            *(self.rig.ptus[s].move_by(dp, dt, wait=True) for s, (dp, dt) in moves.items())
+        )
+        self.steps += 1
+        return True
+
+    async def settle(self, max_steps: int = 6) -> dict[str, ImageFeatures]:
+        """Verge until both heads are centred (or ``max_steps``); returns the last features."""
+        feats = await look(self.rig, time.monotonic(), self.params)
+        for _ in range(max_steps):
+            if not await self.step_once(feats):
+                break
+            feats = await look(self.rig, time.monotonic(), self.params)
+        return feats
+
+    async def run(self) -> None:
+        while True:
+            if self.enabled and self._held == 0:
+                try:
+                    await self.step_once()
+                except (DeviceError, NotReady, LimitError) as e:
+                    log.debug("vergence paused: %s", e)
+                    await asyncio.sleep(0.5)
+            await asyncio.sleep(self.period_s)
+
+
+@dataclass
+class GraspRecord:
+    id: str = field(default_factory=lambda: uuid.uuid4().hex[:12])
+    state: str = "running"
+    """running, then done."""
+    outcome: str | None = None
+    reason: str | None = None
+    repetitions: list[dict[str, Any]] = field(default_factory=list)
+    started: float = field(default_factory=time.time)
+    ended: float | None = None
+    final_error_mm: list[float] | None = None
+    """The estimated per-axis error to the reference point when the loop stopped."""
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "id": self.id,
+            "state": self.state,
+            "outcome": self.outcome,
+            "reason": self.reason,
+            "repetitions": self.repetitions,
+            "started": self.started,
+            "ended": self.ended,
+            "final_error_mm": self.final_error_mm,
+        }
+
+
+Listener = Callable[[str, dict[str, Any]], None]
+
+
+class GraspLoop:
+    """One grasp: approach the reference point by eq 8, then the ballistic grasp."""
+
+    def __init__(
+        self,
+        rig: RigHandles,
+        vergence: VergenceLoop,
+        params: GraspParams | None = None,
+        method: str = "adaptive",
+        features: FeatureParams | None = None,
+        listener: Listener | None = None,
+    ) -> None:
+        self.rig = rig
+        self.vergence = vergence
+        self.params = params or GraspParams()
+        self.estimator = DisplacementEstimator(method, self.params.stripe_length_mm)
+        self.features = features or FeatureParams()
+        self.listener = listener
+
+    def _emit(self, kind: str, data: dict[str, Any]) -> None:
+        if self.listener is not None:
+            self.listener(kind, data)
+
+    def _arm_xyz(self) -> np.ndarray:
+        pose = self.rig.arm.pose()
+        if pose["x_mm"] is None:
+            raise GraspError(Outcome.FAULTED, "the arm has reported no pose")
+        return np.array([pose["x_mm"], pose["y_mm"], pose["z_mm"]], float)
+
+    def _observation(self, feats: dict[str, ImageFeatures]) -> StereoObservation:
+        xyz = self._arm_xyz()
+        jaw = self.rig.arm.jaw_mm
+        return StereoObservation(
+            feats["left"],
+            feats["right"],
+            self.rig.ptus["left"].angles(),
+            self.rig.ptus["right"].angles(),
+            math.atan2(xyz[1], xyz[0]),
+            self.params.jaw_open_mm if jaw is None else jaw,
+        )
+
+    async def run(self, record: GraspRecord) -> GraspRecord:
+        self.vergence.hold()
+        try:
+            await self._run(record)
+            record.outcome = Outcome.SUCCEEDED
+            record.reason = "object held after the lift"
+        except GraspError as e:
+            record.outcome, record.reason = e.outcome, e.reason
+        except asyncio.CancelledError:
+            record.outcome, record.reason = Outcome.CANCELLED, "cancelled"
+            raise
+        except (DeviceError, NotReady) as e:
+            record.outcome, record.reason = Outcome.FAULTED, str(e)
+        finally:
+            self.vergence.release()
+            record.state = "done"
+            record.ended = time.time()
+            self._emit("grasp_outcome", record.as_dict())
+            log.info("grasp=%s outcome=%s reason=%s", record.id, record.outcome, record.reason)
+        return record
+
+    async def _move_by(self, cmd: np.ndarray) -> None:
+        try:
+            await self.rig.arm.move_by(*(float(c) for c in cmd))
+        except LimitError as e:
+            raise GraspError(Outcome.UNREACHABLE, str(e)) from e
+
+    async def _move_to(self, xyz: np.ndarray) -> None:
+        try:
+            await self.rig.arm.move_to(*(float(c) for c in xyz))
+        except LimitError as e:
+            raise GraspError(Outcome.UNREACHABLE, str(e)) from e
+
+    async def _search(self, feats: dict[str, ImageFeatures]) -> dict[str, ImageFeatures]:
+        """Move the gripper systematically until both cameras see it (the paper's section 6)."""
+        if all(feats[s].gripper is not None for s in SIDES):
+            return feats
+        for r in (230.0, 270.0, 200.0, 310.0):
+            for yaw_deg in (0.0, 12.0, -12.0, 24.0, -24.0):
+                for z in (110.0, 70.0):
+                    y = math.radians(yaw_deg)
+                    await self._move_to(np.array([r * math.cos(y), r * math.sin(y), z]))
+                    feats = await look(self.rig, time.monotonic(), self.features)
+                    if all(feats[s].gripper is not None for s in SIDES):
+                        return feats
+        raise GraspError(Outcome.LOST_TARGET, "the gripper was not found in both images")
+
+    async def _run(self, record: GraspRecord) -> None:
+        p = self.params
+        self.estimator.reset()
+        if not self.rig.arm.homed:
+            raise GraspError(Outcome.FAULTED, "the arm is not homed")
+        await self.rig.arm.set_jaw(p.jaw_open_mm)
+        feats = await self.vergence.settle()
+        if any(feats[s].obj is None for s in SIDES):
+            raise GraspError(Outcome.LOST_TARGET, "the object is not seen in both images")
+        feats = await self._search(feats)
+        step = None
+        for rep in range(1, p.max_repetitions + 1):
+            obs = self._observation(feats)
+            if not obs.complete():
+                missing = [s for s in SIDES if feats[s].gripper is None or feats[s].obj is None]
+                raise GraspError(
+                    Outcome.LOST_TARGET, f"vision lost in the {' and '.join(missing)} image"
+                )
+            xyz = self._arm_xyz()
+            t0 = time.monotonic()
+            est = self.estimator.estimate(obs, xyz)
+            step = approach_step(est.delta, xyz, p)
+            record.final_error_mm = step.error.tolist()
+            entry = {
+                "repetition": rep,
+                "time": time.time(),
+                "arm_mm": xyz.tolist(),
+                "estimate_mm": est.delta.tolist(),
+                "error_mm": step.error.tolist(),
+                "command_mm": step.command.tolist(),
+                "reached": step.reached,
+                "compute_ms": (time.monotonic() - t0) * 1000,
+            }
+            record.repetitions.append(entry)
+            self._emit("grasp_repetition", {"id": record.id, **entry})
+            if step.reached:
+                await self._ballistic(xyz, est.delta, feats)
+                return
+            await self._move_by(step.command)
+            t_stop = time.monotonic()
+            feats = await look(self.rig, t_stop, self.features)
+            # The outer verging loop: re-centre if the object drifted (paper, section 6).
+            if await self.vergence.step_once(feats):
+                self.estimator.cameras_moved()
+                feats = await look(self.rig, time.monotonic(), self.features)
+            if any(feats[s].gripper is None for s in SIDES):
+                raise GraspError(Outcome.LOST_TARGET, "the gripper left the view")
+        raise GraspError(
+            Outcome.TIMED_OUT, f"reference point not reached in {p.max_repetitions} repetitions"
+        )
+
+    def _object_size_mm(self, feats: dict[str, ImageFeatures], jaw_mm: float) -> float | None:
+        """The object's size across the jaws, by the jaws' own image scale (λ_β, section 6)."""
+        sizes = []
+        for s in SIDES:
+            f = feats[s]
+            if f.gripper is None or f.object_width_px is None:
+                continue
+            sizes.append(f.object_width_px * jaw_mm / f.gripper.g_w)
+        return float(np.median(sizes)) if sizes else None
+
+    async def _ballistic(
+        self, xyz: np.ndarray, delta: np.ndarray, feats: dict[str, ImageFeatures]
+    ) -> None:
+        p = self.params
+        jaw = self.rig.arm.jaw_mm or p.jaw_open_mm
+        size = self._object_size_mm(feats, jaw)
+        plan = ballistic_plan(xyz, delta, size, p)
+        self._emit("grasp_ballistic", {"size_mm": size, "opening_mm": plan.opening_mm})
+        await self._move_to(np.array([xyz[0], xyz[1], plan.above[2]]))
+        await self._move_to(plan.above)
+        await self.rig.arm.set_jaw(p.jaw_open_mm)
+        await self._move_to(plan.grasp)
+        await self.rig.arm.set_jaw(plan.opening_mm)
+        await self.rig.arm.close_jaw()
+        await self._move_to(plan.lift)
+        feats = await look(self.rig, time.monotonic(), self.features)
+        held = 0
+        for s in SIDES:
+            g, o = feats[s].gripper, feats[s].obj
+            if g is not None and o is not None and float(np.linalg.norm(o.o - g.p)) < g.g_l:
+                held += 1
+        if held < 2:
+            raise GraspError(Outcome.FAILED, "the object was not held after the lift")

@@ -1,0 +1,61 @@
+"""Vergence control (the paper's section 5.1): independent pan and tilt loops per camera.
+
+Each loop centres the object's centroid: pan corrects the horizontal image error, tilt the
+vertical one. The pixels-per-radian gain is not known (no intrinsics), so each loop starts
+from a rough guess and learns its gain from the unit's own moves: the object's image
+motion over the commanded angle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class AxisLoop:
+    gain_px_per_rad: float
+    """Learnt image motion per radian; its sign is fixed by how the camera is mounted."""
+    deadband_px: float = 2.0
+    max_step_rad: float = 0.35
+    learn_min_rad: float = 0.002
+    """Moves smaller than this teach nothing (the resolution is 0.9 mrad)."""
+    learnt: int = 0
+
+    def step(self, error_px: float) -> float:
+        """Angle to move so that the error goes to zero (0 inside the deadband)."""
+        if abs(error_px) <= self.deadband_px:
+            return 0.0
+        move = -error_px / self.gain_px_per_rad
+        return max(-self.max_step_rad, min(self.max_step_rad, move))
+
+    def observe(self, moved_rad: float, image_motion_px: float) -> None:
+        """Refine the gain from one move of this axis and the object's image motion."""
+        if abs(moved_rad) < self.learn_min_rad:
+            return
+        measured = image_motion_px / moved_rad
+        if measured * self.gain_px_per_rad <= 0:
+            return  # the object moved by itself, or was mis-detected: not a measurement
+        w = 1.0 if self.learnt == 0 else 0.5
+        self.gain_px_per_rad = (1 - w) * self.gain_px_per_rad + w * measured
+        self.learnt += 1
+
+
+@dataclass
+class CameraVergence:
+    centre: tuple[float, float] = (384.0, 288.0)
+    """Image centre: where the optical axis is taken to be."""
+    pan: AxisLoop = field(default_factory=lambda: AxisLoop(900.0))
+    tilt: AxisLoop = field(default_factory=lambda: AxisLoop(900.0))
+
+    def step(self, obj_uv: tuple[float, float]) -> tuple[float, float]:
+        """(Δpan, Δtilt) in radians for the object seen at ``obj_uv``."""
+        return self.pan.step(obj_uv[0] - self.centre[0]), self.tilt.step(obj_uv[1] - self.centre[1])
+
+    def observe(
+        self, moved: tuple[float, float], before: tuple[float, float], after: tuple[float, float]
+    ) -> None:
+        self.pan.observe(moved[0], after[0] - before[0])
+        self.tilt.observe(moved[1], after[1] - before[1])
+
+    def error_px(self, obj_uv: tuple[float, float]) -> float:
+        return max(abs(obj_uv[0] - self.centre[0]), abs(obj_uv[1] - self.centre[1]))

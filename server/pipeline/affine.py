@@ -1,0 +1,71 @@
+"""Our estimate: least-squares affine (weak-perspective) stereo triangulation.
+
+Each camera is modelled as an affine map M (2 x 3, pixels per mm) from a displacement in the
+robot frame to an image displacement. The stripes measure two of its columns directly: the
+image of the gripper's axis (g_l pixels per G_l mm along α) and of its lateral axis
+(g_w per G_w along β); the arm's own report gives the axis' heading in R. The third column
+(the image of z) follows from the weak-perspective model's metric constraint, that M's rows
+are a common scale times orthonormal rows (as in Tomasi–Kanade's metric upgrade); its sign
+comes from the head's pan and tilt. With both cameras, Δ solves a 4 x 3 least-squares problem.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from server.pipeline.paper import CameraView
+
+
+def predicted_camera_rows(pan: float, tilt: float) -> np.ndarray:
+    """Rows of the camera rotation from pan and tilt alone (stand taken as aligned, no roll).
+
+    Only used to pick the sign of the z column, which the stripes cannot tell.
+    """
+    cp, sp, ct, st = math.cos(pan), math.sin(pan), math.cos(tilt), math.sin(tilt)
+    rx = np.array([[1, 0, 0], [0, cp, -sp], [0, sp, cp]])
+    ry = np.array([[ct, 0, -st], [0, 1, 0], [st, 0, ct]])  # rot_y(-tilt)
+    rest = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]).T
+    r = rx @ ry @ rest
+    return np.asarray(r[:, :2].T)  # image x and y axes in the robot frame
+
+
+def affine_camera(view: CameraView, G_l: float, G_w: float, yaw: float) -> np.ndarray:
+    """M (2 x 3) from the stripes' parallelogram and the metric constraint."""
+    u_r = np.array([math.cos(yaw), math.sin(yaw)])
+    u_t = np.array([-math.sin(yaw), math.cos(yaw)])
+    col_r = view.alpha_dir * view.g_l / G_l  # image of 1 mm along the gripper's axis
+    col_t = view.beta_dir * view.g_w / G_w  # image of 1 mm along its lateral axis
+    # M[:, :2] @ [u_r u_t] = [col_r col_t]  =>  M[:, :2] = [col_r col_t] @ [u_r u_t]^T
+    a = np.column_stack([col_r, col_t]) @ np.vstack([u_r, u_t])
+    n1, n2, c = float(a[0] @ a[0]), float(a[1] @ a[1]), float(a[0] @ a[1])
+    # z1^2 + n1 = z2^2 + n2 = s^2 and z1 z2 + c = 0.
+    t = ((n2 - n1) + math.sqrt((n2 - n1) ** 2 + 4 * c * c)) / 2
+    if t > 1e-12:
+        z1 = math.sqrt(t)
+        z2 = -c / z1
+    else:
+        z1, z2 = 0.0, math.sqrt(max(0.0, n1 - n2))
+    m = np.column_stack([a, [z1, z2]])
+    pred = predicted_camera_rows(view.pan, view.tilt)
+    # Pick the sign of the z column that agrees with the head's geometry.
+    if float(np.array([z1, z2]) @ pred[:, 2]) < 0:
+        m[:, 2] = -m[:, 2]
+    return m
+
+
+def triangulate(ms: list[np.ndarray], seps: list[np.ndarray]) -> np.ndarray:
+    """Δ minimising Σ |M_c Δ − sep_c|² over the cameras."""
+    a = np.vstack(ms)
+    b = np.concatenate(seps)
+    return np.asarray(np.linalg.lstsq(a, b, rcond=None)[0])
+
+
+def lsq_displacement(
+    left: CameraView, right: CameraView, G_l: float, G_w: float, yaw: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Δ from P to O, and the stacked 4 x 3 image Jacobian used for it."""
+    ms = [affine_camera(v, G_l, G_w, yaw) for v in (left, right)]
+    seps = [v.o - v.p for v in (left, right)]
+    return triangulate(ms, seps), np.vstack(ms)

@@ -1,0 +1,98 @@
+"""One face for the three estimates: ``method = "paper" | "lsq" | "adaptive"``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from server.pipeline.adaptive import RlsJacobian
+from server.pipeline.affine import lsq_displacement
+from server.pipeline.features import ImageFeatures
+from server.pipeline.paper import CameraView, paper_displacement
+
+METHODS = ("paper", "lsq", "adaptive")
+
+
+@dataclass(frozen=True)
+class StereoObservation:
+    """What the controller knows at one instant (RIG.md, "What the controller may know")."""
+
+    left: ImageFeatures
+    right: ImageFeatures
+    pan_tilt_left: tuple[float, float]
+    """φ, ϑ of the left unit, radians."""
+    pan_tilt_right: tuple[float, float]
+    gripper_yaw: float
+    """Heading of the gripper's axis from the arm's own report, radians."""
+    jaw_mm: float
+    """G_w: the commanded jaw opening."""
+
+    def complete(self) -> bool:
+        return all(f.gripper is not None and f.obj is not None for f in (self.left, self.right))
+
+    def view(self, side: str) -> CameraView:
+        f = self.left if side == "left" else self.right
+        pan, tilt = self.pan_tilt_left if side == "left" else self.pan_tilt_right
+        assert f.gripper is not None and f.obj is not None
+        g = f.gripper
+        return CameraView(pan, tilt, g.p, f.obj.o, g.g_l, g.g_w, g.axis_dir, g.lateral_dir)
+
+    def gripper_points(self) -> np.ndarray:
+        assert self.left.gripper is not None and self.right.gripper is not None
+        return np.concatenate([self.left.gripper.p, self.right.gripper.p])
+
+    def separations(self) -> np.ndarray:
+        lv, rv = self.view("left"), self.view("right")
+        return np.concatenate([lv.o - lv.p, rv.o - rv.p])
+
+
+@dataclass(frozen=True)
+class Estimate:
+    delta: np.ndarray
+    """Estimated displacement from the gripper point P to the object point O, robot frame, mm."""
+    method: str
+    jacobian: np.ndarray | None = None
+    """The 4 x 3 image Jacobian used (lsq, adaptive)."""
+
+
+class DisplacementEstimator:
+    """Holds the adaptive state between repetitions; stateless for paper and lsq."""
+
+    def __init__(self, method: str = "adaptive", G_l: float = 32.0) -> None:
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, not {method!r}")
+        self.method = method
+        self.G_l = G_l
+        self.rls = RlsJacobian()
+        self._last_points: np.ndarray | None = None
+        self._last_arm: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self.rls = RlsJacobian()
+        self._last_points = self._last_arm = None
+
+    def estimate(self, obs: StereoObservation, arm_xyz: np.ndarray) -> Estimate:
+        if not obs.complete():
+            raise ValueError("the gripper and the object must be seen in both images")
+        left, right = obs.view("left"), obs.view("right")
+        if self.method == "paper":
+            delta, _ = paper_displacement(left, right, self.G_l, obs.jaw_mm)
+            return Estimate(delta, "paper")
+        delta, j_model = lsq_displacement(left, right, self.G_l, obs.jaw_mm, obs.gripper_yaw)
+        if self.method == "lsq":
+            return Estimate(delta, "lsq", j_model)
+        return self._adaptive(obs, arm_xyz, j_model)
+
+    def _adaptive(self, obs: StereoObservation, arm_xyz: np.ndarray, j_model: np.ndarray):
+        pts = obs.gripper_points()
+        if self.rls.j is None:
+            self.rls.seed(j_model)
+        elif self._last_points is not None and self._last_arm is not None:
+            self.rls.update(arm_xyz - self._last_arm, pts - self._last_points)
+        self._last_points, self._last_arm = pts, np.array(arm_xyz, float)
+        return Estimate(self.rls.solve(obs.separations()), "adaptive", self.rls.j)
+
+    def cameras_moved(self) -> None:
+        """The head moved (vergence): image motion since the last frame is not the arm's."""
+        self._last_points = None

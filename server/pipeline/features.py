@@ -1,0 +1,135 @@
+"""Gripper and object features of one image (the paper's section 5.2, Fig. 5).
+
+Gripper: oblong blobs paired by parallelism and size; the gripper point P_i is the mean of
+the pair's centroids. g_l is the stripes' image length, g_w the image distance between them
+(the jaw opening). The stripe direction is the image of the gripper's axis, the direction
+between the stripes the image of its lateral axis. Object: the smallest blob above the area
+threshold that is not a stripe.
+
+Image directions are oriented by how the cameras are mounted (a fact of the rig, not a
+calibration): image up is the robot's +x (away from the base), image left its +y.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from server.pipeline.segmentation import (
+    Blob,
+    Segmentation,
+    SegmentationParams,
+    extent_along,
+    segment,
+)
+
+
+@dataclass(frozen=True)
+class FeatureParams:
+    segmentation: SegmentationParams = field(default_factory=SegmentationParams)
+    stripe_min_elongation: float = 3.0
+    stripe_max_angle_deg: float = 12.0
+    """Largest angle between the two stripes of a pair."""
+    stripe_max_length_ratio: float = 1.4
+    object_min_area: float = 60.0
+
+
+@dataclass(frozen=True)
+class GripperFeatures:
+    p: np.ndarray
+    """P_i: the gripper point (u, v), mean of the stripes' centroids."""
+    g_l: float
+    """Stripe image length (px)."""
+    g_w: float
+    """Image distance between the stripes across their direction (px)."""
+    axis_dir: np.ndarray
+    """Unit image direction of the gripper's axis (stripes), oriented toward robot +x."""
+    lateral_dir: np.ndarray
+    """Unit image direction from the right stripe to the left one, oriented toward +y."""
+    stripes: tuple[Blob, Blob]
+
+
+@dataclass(frozen=True)
+class ObjectFeatures:
+    o: np.ndarray
+    """O_i: the object's centre of gravity in the image (u, v)."""
+    area: float
+    blob: Blob
+
+
+@dataclass(frozen=True)
+class ImageFeatures:
+    gripper: GripperFeatures | None
+    obj: ObjectFeatures | None
+    blobs: list[Blob]
+    object_width_px: float | None
+    """The object's extent across the jaws' direction (for the final opening)."""
+
+
+def _orient(v: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    return v if float(v @ reference) >= 0 else -v
+
+
+UP = np.array([0.0, -1.0])  # image of robot +x
+LEFT = np.array([-1.0, 0.0])  # image of robot +y
+
+
+def find_gripper(blobs: list[Blob], p: FeatureParams) -> GripperFeatures | None:
+    stripes = [b for b in blobs if b.elongation >= p.stripe_min_elongation]
+    best: tuple[float, GripperFeatures] | None = None
+    max_angle = np.radians(p.stripe_max_angle_deg)
+    for i, a in enumerate(stripes):
+        for b in stripes[i + 1 :]:
+            da = abs((a.orientation - b.orientation + np.pi / 2) % np.pi - np.pi / 2)
+            if da > max_angle:
+                continue
+            ratio = max(a.length, b.length) / max(min(a.length, b.length), 1e-6)
+            if ratio > p.stripe_max_length_ratio:
+                continue
+            ca, cb = np.array(a.centroid), np.array(b.centroid)
+            axis = _orient((a.direction + _orient(b.direction, a.direction)) / 2, UP)
+            axis /= np.linalg.norm(axis)
+            sep = cb - ca
+            along = float(sep @ axis)
+            across = sep - along * axis
+            g_w = float(np.linalg.norm(across))
+            g_l = (a.length + b.length) / 2
+            # A jaw pair stands side by side: small offset along, a gap of about a length.
+            if g_w < 0.25 * g_l or g_w > 2.5 * g_l or abs(along) > 0.5 * g_l:
+                continue
+            score = da / max_angle + (ratio - 1) + abs(along) / g_l
+            lateral = _orient(across / g_w, LEFT)
+            feat = GripperFeatures((ca + cb) / 2, g_l, g_w, axis, lateral, (a, b))
+            if best is None or score < best[0]:
+                best = (score, feat)
+    return None if best is None else best[1]
+
+
+def find_object(
+    blobs: list[Blob], gripper: GripperFeatures | None, p: FeatureParams
+) -> ObjectFeatures | None:
+    taken = {s.label for s in gripper.stripes} if gripper else set()
+    candidates = [
+        b
+        for b in blobs
+        if b.label not in taken
+        and b.area >= p.object_min_area
+        and b.elongation < p.stripe_min_elongation
+    ]
+    if not candidates:
+        return None
+    b = min(candidates, key=lambda c: c.area)
+    return ObjectFeatures(np.array(b.centroid), b.area, b)
+
+
+def extract(img: np.ndarray, p: FeatureParams | None = None) -> ImageFeatures:
+    p = p or FeatureParams()
+    seg: Segmentation = segment(img, p.segmentation)
+    g = find_gripper(seg.blobs, p)
+    o = find_object(seg.blobs, g, p)
+    width = None
+    if o is not None:
+        across = g.lateral_dir if g is not None else LEFT
+        width = extent_along(seg, o.blob, across)
+    return ImageFeatures(g, o, seg.blobs, width)

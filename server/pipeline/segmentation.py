@@ -1,0 +1,115 @@
+"""Binarisation and blob measurement.
+
+The paper's image processor binarised the frames; we get grey levels under uneven light, so
+the threshold is relative to a local background estimate: a min-filtered, blurred
+low-resolution copy of the frame (bright blobs are small, so the minimum filter removes
+them and keeps the lighting).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Blob:
+    area: float
+    """Pixels in the component."""
+    centroid: tuple[float, float]
+    """(u, v), intensity-weighted, pixels."""
+    orientation: float
+    """Major axis angle in the image, radians in (-π/2, π/2]."""
+    length: float
+    """Major axis length of the equivalent rectangle, sqrt(12 λ1), pixels."""
+    width: float
+    """Minor axis length of the equivalent rectangle, pixels."""
+    bbox: tuple[int, int, int, int]
+    """x, y, w, h."""
+    label: int
+
+    @property
+    def elongation(self) -> float:
+        return self.length / max(self.width, 1e-6)
+
+    @property
+    def direction(self) -> np.ndarray:
+        return np.array([np.cos(self.orientation), np.sin(self.orientation)])
+
+
+@dataclass(frozen=True)
+class SegmentationParams:
+    contrast: int = 45
+    """Grey levels above the local background that count as bright."""
+    min_area: int = 30
+    """Components smaller than this are noise."""
+    background_scale: int = 8
+    """Downsampling factor of the background estimate."""
+
+
+def background(img: np.ndarray, p: SegmentationParams) -> np.ndarray:
+    h, w = img.shape
+    s = p.background_scale
+    small = cv2.resize(img, (w // s, h // s), interpolation=cv2.INTER_AREA)
+    small = cv2.erode(small, np.ones((7, 7), np.uint8))
+    small = cv2.blur(small, (5, 5))
+    return np.asarray(cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR))
+
+
+def binarise(img: np.ndarray, p: SegmentationParams) -> tuple[np.ndarray, np.ndarray]:
+    """Mask of bright pixels (uint8 0/255) and the background it was measured against."""
+    bg = background(img, p)
+    level = cv2.add(bg, np.full_like(bg, p.contrast))
+    return np.asarray(cv2.compare(img, level, cv2.CMP_GT)), bg
+
+
+@dataclass(frozen=True)
+class Segmentation:
+    blobs: list[Blob]
+    labels: np.ndarray
+    """Component label per pixel (0: background)."""
+
+
+def segment(img: np.ndarray, p: SegmentationParams | None = None) -> Segmentation:
+    """Connected bright components with their moments."""
+    p = p or SegmentationParams()
+    mask, bg = binarise(img, p)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    out: list[Blob] = []
+    for i in range(1, n):
+        x, y, w, h, area = (int(v) for v in stats[i])
+        if area < p.min_area:
+            continue
+        roi_lab = labels[y : y + h, x : x + w] == i
+        weight = (img[y : y + h, x : x + w].astype(np.float32) - bg[y : y + h, x : x + w]) * roi_lab
+        m = cv2.moments(weight)
+        if m["m00"] <= 0:
+            continue
+        cu, cv = m["m10"] / m["m00"], m["m01"] / m["m00"]
+        mu20, mu02, mu11 = m["mu20"] / m["m00"], m["mu02"] / m["m00"], m["mu11"] / m["m00"]
+        common = np.sqrt(max(0.0, ((mu20 - mu02) / 2) ** 2 + mu11**2))
+        l1 = (mu20 + mu02) / 2 + common
+        l2 = max((mu20 + mu02) / 2 - common, 1e-9)
+        theta = 0.5 * np.arctan2(2 * mu11, mu20 - mu02)
+        out.append(
+            Blob(
+                area=float(area),
+                centroid=(x + cu, y + cv),
+                orientation=float(theta),
+                length=float(np.sqrt(12 * l1)),
+                width=float(np.sqrt(12 * l2)),
+                bbox=(x, y, w, h),
+                label=i,
+            )
+        )
+    return Segmentation(out, labels)
+
+
+def extent_along(seg: Segmentation, blob: Blob, direction: np.ndarray) -> float:
+    """Width of a blob along an image direction (pixels), from its thresholded pixels."""
+    x, y, w, h = blob.bbox
+    ys, xs = np.nonzero(seg.labels[y : y + h, x : x + w] == blob.label)
+    proj = xs * direction[0] + ys * direction[1]
+    return float(proj.max() - proj.min() + 1.0) if len(xs) else 0.0
