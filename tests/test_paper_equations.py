@@ -45,7 +45,8 @@ def test_eq3_scale_factors() -> None:
 
 
 def test_eq4_segment_o() -> None:
-    # ν = 180° − 70° − 75° = 35°; o = (5 − 3 cos 35°) / sin 35° = (5 − 2.457456) / 0.573576 = 4.432790
+    # ν = 180° − 70° − 75° = 35°; o = (5 − 3 cos 35°) / sin 35°
+    #   = (5 − 2.457456) / 0.573576 = 4.432790
     o = segment_o(3.0, 5.0, math.radians(70.0), math.radians(75.0))
     assert o == pytest.approx(4.432790, abs=1e-6)
 

@@ -4,9 +4,11 @@ Each camera is modelled as an affine map M (2 x 3, pixels per mm) from a displac
 robot frame to an image displacement. The stripes measure two of its columns directly: the
 image of the gripper's axis (g_l pixels per G_l mm along α) and of its lateral axis
 (g_w per G_w along β); the arm's own report gives the axis' heading in R. The third column
-(the image of z) follows from the weak-perspective model's metric constraint, that M's rows
-are a common scale times orthonormal rows (as in Tomasi–Kanade's metric upgrade); its sign
-comes from the head's pan and tilt. With both cameras, Δ solves a 4 x 3 least-squares problem.
+(the image of z) comes from the paper's head model (pan and tilt), fitted onto the measured
+columns. (The weak-perspective metric constraint alone, as in Tomasi–Kanade, also fixes it,
+but from a difference of squared lengths that is ill-conditioned when a camera looks nearly
+straight down, as in the paper's first δ range.) With both cameras, Δ solves a 4 x 3 least
+squares problem.
 """
 
 from __future__ import annotations
@@ -32,27 +34,23 @@ def predicted_camera_rows(pan: float, tilt: float) -> np.ndarray:
 
 
 def affine_camera(view: CameraView, G_l: float, G_w: float, yaw: float) -> np.ndarray:
-    """M (2 x 3) from the stripes' parallelogram and the metric constraint."""
+    """M (2 x 3): x and y columns from the stripes' parallelogram, z from pan and tilt.
+
+    The z column is the head model's (pan and tilt, the stand taken as aligned), rotated and
+    scaled onto the image by the 2-D Procrustes fit of the model's x and y columns to the
+    measured ones, which absorbs the unknown roll and scale.
+    """
     u_r = np.array([math.cos(yaw), math.sin(yaw)])
     u_t = np.array([-math.sin(yaw), math.cos(yaw)])
     col_r = view.alpha_dir * view.g_l / G_l  # image of 1 mm along the gripper's axis
     col_t = view.beta_dir * view.g_w / G_w  # image of 1 mm along its lateral axis
     # M[:, :2] @ [u_r u_t] = [col_r col_t]  =>  M[:, :2] = [col_r col_t] @ [u_r u_t]^T
     a = np.column_stack([col_r, col_t]) @ np.vstack([u_r, u_t])
-    n1, n2, c = float(a[0] @ a[0]), float(a[1] @ a[1]), float(a[0] @ a[1])
-    # z1^2 + n1 = z2^2 + n2 = s^2 and z1 z2 + c = 0.
-    t = ((n2 - n1) + math.sqrt((n2 - n1) ** 2 + 4 * c * c)) / 2
-    if t > 1e-12:
-        z1 = math.sqrt(t)
-        z2 = -c / z1
-    else:
-        z1, z2 = 0.0, math.sqrt(max(0.0, n1 - n2))
-    m = np.column_stack([a, [z1, z2]])
     pred = predicted_camera_rows(view.pan, view.tilt)
-    # Pick the sign of the z column that agrees with the head's geometry.
-    if float(np.array([z1, z2]) @ pred[:, 2]) < 0:
-        m[:, 2] = -m[:, 2]
-    return m
+    u, _, vt = np.linalg.svd(a @ pred[:, :2].T)
+    rot = u @ np.diag([1.0, float(np.sign(np.linalg.det(u @ vt)))]) @ vt
+    scale = float(np.trace(rot.T @ a @ pred[:, :2].T)) / float(np.sum(pred[:, :2] ** 2))
+    return np.column_stack([a, scale * rot @ pred[:, 2]])
 
 
 def triangulate(ms: list[np.ndarray], seps: list[np.ndarray]) -> np.ndarray:

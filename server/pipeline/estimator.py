@@ -59,11 +59,16 @@ class Estimate:
 class DisplacementEstimator:
     """Holds the adaptive state between repetitions; stateless for paper and lsq."""
 
-    def __init__(self, method: str = "adaptive", G_l: float = 32.0) -> None:
+    def __init__(
+        self, method: str = "adaptive", G_l: float = 32.0, stripe_width_mm: float = 4.0
+    ) -> None:
         if method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, not {method!r}")
         self.method = method
         self.G_l = G_l
+        # The stripes sit on the jaws' top edges, so their centres are the jaw opening plus a
+        # stripe width apart: a fact of the gripper, like G_l.
+        self.stripe_width_mm = stripe_width_mm
         self.rls = RlsJacobian()
         self._last_points: np.ndarray | None = None
         self._last_arm: np.ndarray | None = None
@@ -76,22 +81,23 @@ class DisplacementEstimator:
         if not obs.complete():
             raise ValueError("the gripper and the object must be seen in both images")
         left, right = obs.view("left"), obs.view("right")
+        g_w = obs.jaw_mm + self.stripe_width_mm
         if self.method == "paper":
-            delta, _ = paper_displacement(left, right, self.G_l, obs.jaw_mm)
+            delta, _ = paper_displacement(left, right, self.G_l, g_w)
             return Estimate(delta, "paper")
-        delta, j_model = lsq_displacement(left, right, self.G_l, obs.jaw_mm, obs.gripper_yaw)
+        delta, j_model = lsq_displacement(left, right, self.G_l, g_w, obs.gripper_yaw)
         if self.method == "lsq":
             return Estimate(delta, "lsq", j_model)
         return self._adaptive(obs, arm_xyz, j_model)
 
     def _adaptive(self, obs: StereoObservation, arm_xyz: np.ndarray, j_model: np.ndarray):
         pts = obs.gripper_points()
-        if self.rls.j is None:
-            self.rls.seed(j_model)
-        elif self._last_points is not None and self._last_arm is not None:
-            self.rls.update(arm_xyz - self._last_arm, pts - self._last_points)
+        if self._last_points is not None and self._last_arm is not None:
+            self.rls.update(j_model, arm_xyz - self._last_arm, pts - self._last_points)
         self._last_points, self._last_arm = pts, np.array(arm_xyz, float)
-        return Estimate(self.rls.solve(obs.separations()), "adaptive", self.rls.j)
+        j = self.rls.jacobian(j_model)
+        delta = np.asarray(np.linalg.lstsq(j, obs.separations(), rcond=None)[0])
+        return Estimate(delta, "adaptive", j)
 
     def cameras_moved(self) -> None:
         """The head moved (vergence): image motion since the last frame is not the arm's."""

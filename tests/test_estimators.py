@@ -1,0 +1,104 @@
+"""The three estimates on the simulated rig's full-perspective cameras, across the δ ranges.
+
+Each trial verges both cameras on the object, then walks the gripper toward the reference
+point by eq 8; at every state all three methods estimate the same displacement from the
+same rendered frames. The adaptive method learns from the moves it has seen.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from server.control.grasp import GraspParams, approach_step
+from server.pipeline.estimator import DisplacementEstimator, StereoObservation
+from server.pipeline.features import extract
+from server.sim.camera_model import Intrinsics
+from server.sim.head import HeadParams, Mounting, StandPlacement, aim_angles, camera
+from server.sim.render import ImagingParams, Renderer
+from server.sim.scene import GripperGeometry, SceneObject, body_solid, gripper_solids, post_solid
+
+AXES = (100.0, 100.0, 300.0)
+RANGES = {"0-5": (0.0, 5.0), "13-17": (13.0, 17.0), "23-27": (23.0, 27.0)}
+
+
+def _random_head(rng: np.random.Generator, obj: np.ndarray, delta_deg: float) -> HeadParams:
+    height = 400.0 + AXES[2] - obj[2]
+    stand_x = obj[0] + height * math.tan(math.radians(delta_deg))
+
+    def intr() -> Intrinsics:
+        return Intrinsics(
+            fx=rng.uniform(1350, 1650), aspect=rng.uniform(0.98, 1.02),
+            cx=384 + rng.uniform(-12, 12), cy=288 + rng.uniform(-12, 12),
+            k1=rng.uniform(-0.25, 0.0), k2=rng.uniform(0.0, 0.05),
+        )  # fmt: skip
+
+    def mount() -> Mounting:
+        off = (rng.uniform(-8, 8), rng.uniform(-8, 8), rng.uniform(-60, -30))
+        return Mounting(off, rng.uniform(-0.02, 0.02))
+
+    stand = StandPlacement(
+        x_mm=stand_x, y_mm=rng.uniform(-20, 20), yaw_rad=rng.uniform(-0.04, 0.04)
+    )
+    return HeadParams(stand, mount(), mount(), intr(), intr())
+
+
+def _trial(rng: np.random.Generator, delta_deg: float, steps: int = 5) -> dict[str, list[float]]:
+    obj = SceneObject(
+        position=np.array([rng.uniform(250, 330), rng.uniform(-60, 60), rng.uniform(25, 80)])
+    )
+    head = _random_head(rng, obj.position, delta_deg)
+    o = obj.position + np.array([0.0, 0.0, obj.height / 2])
+    u = o[:2] / np.linalg.norm(o[:2])
+    p = (
+        o
+        + np.array([*(-u * rng.uniform(70, 110)), 0.0])
+        + np.array([0, rng.uniform(-25, 25), rng.uniform(0, 35)])
+    )
+    angles = {s: aim_angles(head, s, o + rng.normal(0, 1.0, 3), AXES) for s in ("left", "right")}
+    renderers = {
+        s: Renderer(768, 576, ImagingParams(), seed=int(rng.integers(1 << 30))) for s in angles
+    }
+    ests = {m: DisplacementEstimator(m) for m in ("paper", "lsq", "adaptive")}
+    errors: dict[str, list[float]] = {m: [] for m in ests}
+    params = GraspParams()
+    for k in range(steps):
+        yaw = math.atan2(p[1], p[0])
+        solids = [*post_solid(obj), body_solid(obj, obj.position, True)]
+        solids += gripper_solids(p, yaw, 0.0, 0.0, 32.0, GripperGeometry())
+        feats = {}
+        for s, (pan, tilt) in angles.items():
+            img, _ = renderers[s].render(camera(head, s, pan, tilt, AXES), solids)
+            feats[s] = extract(img)
+        obs = StereoObservation(
+            feats["left"], feats["right"], angles["left"], angles["right"], yaw, 32.0
+        )
+        assert obs.complete(), f"step {k}: not all features seen: {feats}"
+        truth = o - p
+        deltas = {m: e.estimate(obs, p).delta for m, e in ests.items()}
+        if k >= 2:  # after the adaptive method has seen two moves
+            for m, d in deltas.items():
+                errors[m].append(float(np.linalg.norm(d - truth)))
+        p = p + approach_step(deltas["adaptive"], p, params).command
+    return errors
+
+
+@pytest.mark.parametrize("name", list(RANGES))
+def test_estimate_errors_by_delta_range(name: str, capsys) -> None:
+    lo, hi = RANGES[name]
+    rng = np.random.default_rng(hash(name) % 1000)
+    totals: dict[str, list[float]] = {"paper": [], "lsq": [], "adaptive": []}
+    for _ in range(8):
+        for m, e in _trial(rng, rng.uniform(lo, hi)).items():
+            totals[m] += e
+    means = {m: float(np.mean(v)) for m, v in totals.items()}
+    with capsys.disabled():
+        print(
+            f"\nδ {name}°: |estimated − true displacement| mean "
+            + ", ".join(f"{m} {v:.2f} mm" for m, v in means.items())
+            + f" (n = {len(totals['paper'])} states)"
+        )
+    assert means["adaptive"] < means["paper"]
+    assert means["lsq"] < means["paper"]
