@@ -54,7 +54,7 @@ def _trial(rng: np.random.Generator, delta_deg: float, steps: int = 5) -> dict[s
     u = o[:2] / np.linalg.norm(o[:2])
     p = (
         o
-        + np.array([*(-u * rng.uniform(70, 110)), 0.0])
+        + np.array([*(-u * rng.uniform(60, 90)), 0.0])
         + np.array([0, rng.uniform(-25, 25), rng.uniform(0, 35)])
     )
     angles = {s: aim_angles(head, s, o + rng.normal(0, 1.0, 3), AXES) for s in ("left", "right")}

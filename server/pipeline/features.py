@@ -123,11 +123,19 @@ def find_object(
     return ObjectFeatures(np.array(b.centroid), b.area, b)
 
 
+def _inside(bbox: tuple[int, int, int, int], w: int, h: int) -> bool:
+    x, y, bw, bh = bbox
+    return x > 0 and y > 0 and x + bw < w and y + bh < h
+
+
 def extract(img: np.ndarray, p: FeatureParams | None = None) -> ImageFeatures:
     p = p or FeatureParams()
     seg: Segmentation = segment(img, p.segmentation)
-    g = find_gripper(seg.blobs, p)
-    o = find_object(seg.blobs, g, p)
+    # A blob cut by the image border has a false centroid and length: not trusted.
+    h, w = img.shape[:2]
+    whole = [b for b in seg.blobs if _inside(b.bbox, w, h)]
+    g = find_gripper(whole, p)
+    o = find_object(whole, g, p)
     width = None
     if o is not None:
         across = g.lateral_dir if g is not None else LEFT

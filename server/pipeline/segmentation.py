@@ -83,7 +83,10 @@ def segment(img: np.ndarray, p: SegmentationParams | None = None) -> Segmentatio
         if area < p.min_area:
             continue
         roi_lab = labels[y : y + h, x : x + w] == i
-        weight = (img[y : y + h, x : x + w].astype(np.float32) - bg[y : y + h, x : x + w]) * roi_lab
+        # Contrast over the background, saturated: the interior weighs evenly whatever the
+        # light, while anti-aliased edge pixels keep the centroid sub-pixel.
+        contrast = img[y : y + h, x : x + w].astype(np.float32) - bg[y : y + h, x : x + w]
+        weight = np.clip(contrast, 0, 2 * p.contrast) * roi_lab
         m = cv2.moments(weight)
         if m["m00"] <= 0:
             continue
