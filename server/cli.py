@@ -1,0 +1,136 @@
+"""The ``graspd`` command line.
+
+Each subcommand is an ``_add_<name>(subparsers, common)`` that sets ``func`` (taking the
+parsed arguments, returning the exit code); ``build_parser`` registers them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import logging
+import signal
+import sys
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from server.daemon.config import DaemonConfig
+
+# Heavy imports (aiohttp, numpy, OpenCV, the drivers) wait until a subcommand needs them,
+# so that `graspd --help` and argument errors answer at once.
+
+Subparsers = argparse._SubParsersAction  # argparse has no public name for it
+
+log = logging.getLogger("graspd")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from server.daemon.logs import LEVELS
+
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "--log-level", choices=LEVELS, default="info", help="least severe level logged"
+    )
+    parser = argparse.ArgumentParser(
+        prog="graspd",
+        description="Uncalibrated active-stereo reach-and-grasp daemon.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_serve(sub, common)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from server.daemon import logs
+
+    logs.configure(args.log_level)
+    code: int = args.func(args)
+    return code
+
+
+# -- serve -------------------------------------------------------------------------------------
+
+
+def _add_serve(sub: Subparsers[argparse.ArgumentParser], common: argparse.ArgumentParser) -> None:
+    p = sub.add_parser(
+        "serve",
+        parents=[common],
+        help="run the daemon and its HTTP API",
+        description="Run the daemon. Without --config: an embedded simulated rig.",
+    )
+    p.add_argument("--config", metavar="FILE", help="TOML config (default: embedded sim rig)")
+    p.add_argument("--host", help="address to bind (default 127.0.0.1, or the config's)")
+    p.add_argument("--port", type=int, help="port to bind (default 8080, or the config's)")
+    p.add_argument("--token", help="require this bearer token on API requests")
+    p.set_defaults(func=_serve)
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from server.daemon.config import ConfigError, DaemonConfig, load_config
+
+    try:
+        config = load_config(args.config) if args.config else DaemonConfig()
+    except ConfigError as e:
+        print(f"graspd: {e}", file=sys.stderr)
+        return 2
+    server = config.server
+    if args.host is not None:
+        server.host = args.host
+    if args.port is not None:
+        server.port = args.port
+    if args.token is not None:
+        server.token = args.token
+    try:
+        return asyncio.run(_run_daemon(config))
+    except KeyboardInterrupt:  # a second Ctrl-C while shutting down
+        return 130
+    except Exception:
+        log.exception("event=failed")
+        return 1
+
+
+async def _run_daemon(config: DaemonConfig) -> int:
+    from aiohttp import web
+
+    from server.api.app import make_app
+    from server.daemon.supervisor import Supervisor
+
+    loop = asyncio.get_running_loop()
+    stop = asyncio.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+
+    supervisor = Supervisor(config)
+    runner: web.AppRunner | None = None
+    try:
+        await supervisor.start()
+        runner = web.AppRunner(
+            make_app(supervisor),
+            handle_signals=False,
+            access_log_format='remote=%a request="%r" status=%s bytes=%b duration_s=%Tf',
+        )
+        await runner.setup()
+        host, port = config.server.host, config.server.port
+        site = web.TCPSite(runner, host, port)
+        try:
+            await site.start()
+        except OSError as e:
+            log.error("event=bind_failed host=%s port=%s error=%s", host, port, str(e))
+            return 1
+        log.info("event=listening url=%s config=%s", f"http://{host}:{port}", config.path)
+        if host not in ("127.0.0.1", "localhost", "::1") and not config.server.token:
+            log.warning("event=exposed host=%s detail=%s", host, "API reachable without a token")
+        await stop.wait()
+        log.info("event=stopping")
+        await supervisor.halt_all()
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(sig)
+        if runner is not None:
+            with contextlib.suppress(Exception):
+                await runner.cleanup()
+        await supervisor.close()
+    return 0

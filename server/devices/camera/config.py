@@ -1,0 +1,33 @@
+"""What a camera is and when its frames count as faulty."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass
+class CameraConfig:
+    name: str = "camera"
+    source: str = "0"
+    """``"0"``: a device index; a file path (replayed in a loop); or a URL (an MJPEG stream)."""
+    fps: float = 25.0
+    """Frames per second: the CCIR cameras run at 25; files are paced to it."""
+    frame_timeout_s: float = 2.0
+    """No frame for this long is a 'no frames' fault."""
+    frozen_after: int = 10
+    """This many identical consecutive frames are a 'frozen' fault (sensor noise makes real
+    consecutive frames differ)."""
+    black_level: float = 8.0
+    """A frame whose mean grey level is below this is a 'black frame' fault."""
+    poll_interval_s: float = 0.2
+    """How often the health of the frame stream is checked."""
+
+    def __post_init__(self) -> None:
+        positive = (self.fps, self.frame_timeout_s, self.poll_interval_s)
+        if not all(math.isfinite(v) and v > 0 for v in positive):
+            raise ValueError("fps, frame_timeout_s and poll_interval_s must be positive")
+        if self.frozen_after < 2:
+            raise ValueError("frozen_after must be at least 2 (frames compare in pairs)")
+        if not 0 <= self.black_level <= 255:
+            raise ValueError("black_level must be a grey level, 0-255")
