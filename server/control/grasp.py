@@ -36,6 +36,9 @@ class GraspParams:
     max_repetitions: int = 30
     max_step_mm: float = 80.0
     """Longest single approach move (a wrong estimate cannot throw the arm far)."""
+    min_step_mm: float = 1.5
+    """An axis still out of tolerance whose proportional step is shorter than this moves by
+    its whole error instead: steps under the arm's resolution would not move it at all."""
     stripe_length_mm: float = 32.0
     """G_l: the stripes' known length."""
     jaw_open_mm: float = 32.0
@@ -49,8 +52,9 @@ class GraspParams:
     lift_mm: float = 50.0
     z_min_mm: float = 20.0
     """Lowest P the arm's workspace admits (table clearance)."""
-    grasp_height_mm: float = 2.0
-    """P this far above the object point at the grasp (the jaws then straddle it)."""
+    grasp_height_mm: float = 6.0
+    """P this far above the object point at the grasp: the stripes then clear a small
+    object's top while the jaws (``jaw_depth_mm`` deep) straddle it."""
 
 
 def radial(xy: np.ndarray) -> np.ndarray:
@@ -74,6 +78,8 @@ def approach_step(delta: np.ndarray, arm_xyz: np.ndarray, p: GraspParams) -> Ste
     error = delta - p.d_x_mm * u
     reached = bool(np.all(np.abs(error) <= p.tolerance_mm))
     cmd = control_step(delta, p.gains, p.d_x_mm, u)
+    small = (np.abs(cmd) < p.min_step_mm) & (np.abs(error) > p.tolerance_mm)
+    cmd = np.where(small, error, cmd)
     n = float(np.linalg.norm(cmd))
     if n > p.max_step_mm:
         cmd = cmd * (p.max_step_mm / n)

@@ -30,6 +30,7 @@ from server.devices.arm.base import ArmBase
 from server.devices.camera.base import CameraBase
 from server.devices.errors import DeviceError, LimitError, NotReady
 from server.devices.ptu.base import PanTiltBase
+from server.pipeline.affine import lsq_displacement
 from server.pipeline.estimator import DisplacementEstimator, StereoObservation
 from server.pipeline.features import FeatureParams, ImageFeatures, extract
 
@@ -80,6 +81,7 @@ class VergenceLoop:
         self._pending: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {}
         self.last_error_px: dict[str, float | None] = dict.fromkeys(SIDES)
         self.steps = 0
+        self._lock = asyncio.Lock()
 
     def hold(self) -> None:
         self._held += 1
@@ -89,6 +91,12 @@ class VergenceLoop:
 
     async def step_once(self, feats: dict[str, ImageFeatures] | None = None) -> bool:
         """One look-and-correct of both heads; returns True if a head moved."""
+        # The background loop and a grasp both step: one at a time, or two moves would
+        # interleave on the same unit and each learn from the other's motion.
+        async with self._lock:
+            return await self._step(feats)
+
+    async def _step(self, feats: dict[str, ImageFeatures] | None) -> bool:
         if feats is None:
             feats = await look(self.rig, time.monotonic(), self.params)
         moves = {}
@@ -183,6 +191,8 @@ class GraspLoop:
         self.estimator = DisplacementEstimator(method, self.params.stripe_length_mm)
         self.features = features or FeatureParams()
         self.listener = listener
+        self.fault_reason: str | None = None
+        """Set before cancelling for a fault, so the outcome says faulted, not cancelled."""
 
     def _emit(self, kind: str, data: dict[str, Any]) -> None:
         if self.listener is not None:
@@ -215,7 +225,10 @@ class GraspLoop:
         except GraspError as e:
             record.outcome, record.reason = e.outcome, e.reason
         except asyncio.CancelledError:
-            record.outcome, record.reason = Outcome.CANCELLED, "cancelled"
+            if self.fault_reason is not None:
+                record.outcome, record.reason = Outcome.FAULTED, self.fault_reason
+            else:
+                record.outcome, record.reason = Outcome.CANCELLED, "cancelled"
             raise
         except (DeviceError, NotReady) as e:
             record.outcome, record.reason = Outcome.FAULTED, str(e)
@@ -322,6 +335,12 @@ class GraspLoop:
         size = self._object_size_mm(feats, jaw)
         plan = ballistic_plan(xyz, delta, size, p)
         self._emit("grasp_ballistic", {"size_mm": size, "opening_mm": plan.opening_mm})
+        obs = self._observation(feats)
+        _, jac = lsq_displacement(
+            obs.view("left"), obs.view("right"), p.stripe_length_mm,
+            obs.jaw_mm + self.estimator.stripe_width_mm, obs.gripper_yaw,
+        )  # fmt: skip
+        before = {s: o.o for s in SIDES if (o := feats[s].obj) is not None}
         await self._move_to(np.array([xyz[0], xyz[1], plan.above[2]]))
         await self._move_to(plan.above)
         await self.rig.arm.set_jaw(p.jaw_open_mm)
@@ -329,11 +348,24 @@ class GraspLoop:
         await self.rig.arm.set_jaw(plan.opening_mm)
         await self.rig.arm.close_jaw()
         await self._move_to(plan.lift)
-        feats = await look(self.rig, time.monotonic(), self.features)
-        held = 0
-        for s in SIDES:
-            g, o = feats[s].gripper, feats[s].obj
-            if g is not None and o is not None and float(np.linalg.norm(o.o - g.p)) < g.g_l:
-                held += 1
-        if held < 2:
-            raise GraspError(Outcome.FAILED, "the object was not held after the lift")
+        after = await look(self.rig, time.monotonic(), self.features)
+        # Held: in both images a bright blob sits where the lift carried the object. (Held
+        # between the jaws it may merge with the stripes; left behind, only the stripes are
+        # near that point, a stripe's half-spacing away.)
+        lift_img = jac @ (plan.lift - plan.grasp)
+        for k, s in enumerate(SIDES):
+            if s not in before:
+                continue
+            target = (
+                before[s]
+                + lift_img[2 * k : 2 * k + 2]
+                + jac[2 * k : 2 * k + 2] @ (plan.grasp - (xyz + delta))
+            )
+            g = feats[s].gripper
+            radius = 0.3 * (g.g_w if g is not None else 40.0)
+            near = [
+                b for b in after[s].blobs
+                if float(np.hypot(b.centroid[0] - target[0], b.centroid[1] - target[1])) < radius
+            ]  # fmt: skip
+            if not near:
+                raise GraspError(Outcome.FAILED, f"the object was not held after the lift ({s})")

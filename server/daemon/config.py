@@ -103,7 +103,7 @@ class ControlConfig:
 
     vergence_at_start: bool = True
     """Keep both cameras fixating the object from the start."""
-    grasp_method: Literal["paper", "lsq", "adaptive"] = "paper"
+    grasp_method: Literal["paper", "lsq", "adaptive"] = "adaptive"
     """How the reach is computed: the paper's equations, least squares, or adaptive."""
     k_x: float = 0.6
     k_y: float = 0.6

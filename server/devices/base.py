@@ -159,7 +159,8 @@ class Device(ABC):
             yield
         except DeviceError as e:
             self.latch(str(e))
-            raise
+            # Callers several devices away (a grasp's outcome) need to know which one.
+            raise type(e)(f"{self.name}: {e}") from e
         finally:
             if self.state == DeviceState.MOVING:
                 self._set_state(DeviceState.READY)

@@ -73,6 +73,9 @@ class Renderer:
 
     @staticmethod
     def _to_fixed(uv: np.ndarray) -> np.ndarray:
+        # Far outside the frame the distortion polynomial diverges: clamp to what int32
+        # fixed point can hold (such polygons are off-screen anyway).
+        uv = np.clip(np.nan_to_num(uv, nan=-1e5), -1e5, 1e5)
         return np.round(uv * SCALE).astype(np.int32).reshape(-1, 1, 2)
 
     def _draw_solid(
@@ -82,7 +85,7 @@ class Renderer:
             base, radius, height = s.cylinder
             bottom, top = _cylinder_rings(base, radius, height)
             pts = cam.project(np.vstack([bottom, top]))
-            hull = cv2.convexHull(np.round(pts * SCALE).astype(np.int32))
+            hull = cv2.convexHull(self._to_fixed(pts))
             side_v, top_v = s.cyl_intensity
             top_uv = self._to_fixed(cam.project(top))
             self._fill(img, lab, [hull], side_v * light, s.cyl_labels[0])

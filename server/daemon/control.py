@@ -1,0 +1,188 @@
+"""The control component: the vergence loop always on, grasps on demand.
+
+It builds the loops of ``server.control.loops`` on the supervisor's devices, so the daemon
+grasps through the very same drivers and controllers as the experiment harness. A device
+fault (or an emergency stop) during a grasp cancels it with the outcome ``faulted``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from collections import OrderedDict
+from collections.abc import Callable
+from typing import Any
+
+from server.control.grasp import GraspParams
+from server.control.loops import GraspLoop, GraspRecord, RigHandles, VergenceLoop
+from server.daemon.config import ControlConfig
+from server.daemon.supervisor import Supervisor
+from server.devices.arm.base import ArmBase
+from server.devices.camera.base import CameraBase
+from server.devices.errors import NotReady
+from server.devices.events import DeviceState, StateEvent
+from server.devices.ptu.base import PanTiltBase
+from server.pipeline.estimator import METHODS
+
+log = logging.getLogger("graspd.control")
+KEEP_GRASPS = 50
+MOTION_OK = (DeviceState.READY, DeviceState.MOVING)
+
+
+class GraspBusy(Exception):
+    """A grasp is already running."""
+
+
+Listener = Callable[[str, dict[str, Any]], None]
+
+
+class ControlService:
+    def __init__(self, supervisor: Supervisor, config: ControlConfig | None = None) -> None:
+        self.supervisor = supervisor
+        self.config = config or supervisor.config.control
+        self._vergence: VergenceLoop | None = None
+        self._grasps: OrderedDict[str, GraspRecord] = OrderedDict()
+        self._task: asyncio.Task[GraspRecord] | None = None
+        self._current: GraspRecord | None = None
+        self._loop: GraspLoop | None = None
+        self._listeners: list[Listener] = []
+        self._unsubscribe: Callable[[], None] | None = None
+
+    # -- lifecycle ---------------------------------------------------------------------------
+
+    def install(self) -> None:
+        """Register the vergence loop with the supervisor (before it starts)."""
+        self.supervisor.add_task("vergence", self._run_vergence)
+        self._unsubscribe = self.supervisor.bus.subscribe(self._on_event)
+
+    async def close(self) -> None:
+        await self.cancel()
+        if self._unsubscribe is not None:
+            self._unsubscribe()
+            self._unsubscribe = None
+
+    def subscribe(self, listener: Listener) -> Callable[[], None]:
+        self._listeners.append(listener)
+        return lambda: self._listeners.remove(listener)
+
+    def _emit(self, kind: str, data: dict[str, Any]) -> None:
+        for listener in list(self._listeners):
+            try:
+                listener(kind, data)
+            except Exception:
+                log.exception("control listener failed")
+
+    # -- the rig -----------------------------------------------------------------------------
+
+    def handles(self) -> RigHandles:
+        d = self.supervisor.devices
+        arm, pl, pr = d.get("arm"), d.get("ptu_left"), d.get("ptu_right")
+        cl, cr = d.get("camera_left"), d.get("camera_right")
+        if not (
+            isinstance(arm, ArmBase)
+            and isinstance(pl, PanTiltBase)
+            and isinstance(pr, PanTiltBase)
+            and isinstance(cl, CameraBase)
+            and isinstance(cr, CameraBase)
+        ):
+            raise NotReady("the rig lacks an arm, two pan-tilt units or two cameras")
+        return RigHandles(arm, {"left": pl, "right": pr}, {"left": cl, "right": cr})
+
+    @property
+    def vergence(self) -> VergenceLoop:
+        if self._vergence is None:
+            self._vergence = VergenceLoop(self.handles())
+            self._vergence.enabled = self.config.vergence_at_start
+        return self._vergence
+
+    def require_ready(self) -> None:
+        self.supervisor.require_clear()
+        bad = [
+            f"{name} is {dev.state.value}"
+            for name, dev in self.supervisor.devices.items()
+            if dev.state not in MOTION_OK or dev.fault is not None
+        ]
+        if bad:
+            raise NotReady("devices not ready: " + ", ".join(bad))
+
+    async def _run_vergence(self) -> None:
+        while not self.supervisor.devices:
+            await asyncio.sleep(0.1)
+        await self.vergence.run()
+
+    def set_vergence(self, on: bool) -> None:
+        self.vergence.enabled = on
+
+    # -- grasps ------------------------------------------------------------------------------
+
+    @property
+    def running(self) -> GraspRecord | None:
+        return self._current if self._task is not None and not self._task.done() else None
+
+    def grasp(self, grasp_id: str) -> GraspRecord | None:
+        return self._grasps.get(grasp_id)
+
+    def grasps(self) -> list[GraspRecord]:
+        return list(self._grasps.values())
+
+    def params(self) -> GraspParams:
+        c = self.config
+        return GraspParams(
+            gains=(c.k_x, c.k_y, c.k_z),
+            d_x_mm=c.d_x_mm,
+            tolerance_mm=c.tolerance_mm,
+            max_repetitions=c.max_repetitions,
+        )
+
+    def start_grasp(self, method: str | None = None) -> GraspRecord:
+        """Start a grasp; raises GraspBusy while one runs, NotReady if the rig is not."""
+        if self.running is not None:
+            raise GraspBusy(f"grasp {self._current.id if self._current else '?'} is running")
+        method = method or self.config.grasp_method
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}")
+        self.require_ready()
+        loop = GraspLoop(self.handles(), self.vergence, self.params(), method, listener=self._emit)
+        record = GraspRecord()
+        self._grasps[record.id] = record
+        while len(self._grasps) > KEEP_GRASPS:
+            self._grasps.popitem(last=False)
+        self._current, self._loop = record, loop
+        self._task = asyncio.create_task(self._run(loop, record), name=f"grasp-{record.id}")
+        self._emit("grasp_started", {"id": record.id, "method": method})
+        log.info("grasp=%s event=started method=%s", record.id, method)
+        return record
+
+    @staticmethod
+    async def _run(loop: GraspLoop, record: GraspRecord) -> GraspRecord:
+        with contextlib.suppress(asyncio.CancelledError):
+            await loop.run(record)
+        return record
+
+    async def wait(self, grasp_id: str | None = None) -> GraspRecord | None:
+        task = self._task
+        if task is not None:
+            with contextlib.suppress(asyncio.CancelledError):
+                await asyncio.shield(task)
+        return self._grasps.get(grasp_id) if grasp_id else self._current
+
+    async def cancel(self, reason: str | None = None) -> bool:
+        """Cancel the running grasp (``reason``: a fault, for the outcome); False if none."""
+        task = self._task
+        if task is None or task.done():
+            return False
+        self._cancel(reason)
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        return True
+
+    def _cancel(self, reason: str | None) -> None:
+        if self._loop is not None:
+            self._loop.fault_reason = reason
+        if self._task is not None:
+            self._task.cancel()
+
+    def _on_event(self, event: StateEvent) -> None:
+        if event.state == DeviceState.FAULTED and self.running is not None:
+            self._cancel(f"{event.device} faulted: {event.fault}")

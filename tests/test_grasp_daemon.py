@@ -1,0 +1,89 @@
+"""A grasp on the embedded simulated rig through the daemon's own loops and drivers."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+
+import pytest
+
+from server.control.grasp import Outcome
+from server.daemon.config import DaemonConfig
+from server.daemon.control import ControlService, GraspBusy
+from server.daemon.supervisor import Supervisor
+from server.devices.errors import NotReady
+
+
+async def _ready(sup: Supervisor, timeout: float = 30.0) -> None:
+    for _ in range(int(timeout / 0.05)):
+        if sup.snapshot()["ready"]:
+            return
+        await asyncio.sleep(0.05)
+    raise AssertionError(f"rig not ready: {sup.snapshot()['devices']}")
+
+
+@pytest.fixture
+async def daemon():
+    cfg = DaemonConfig()
+    cfg.rig.time_scale = 0.0  # device motion instantaneous: the code's own pace
+    # A dead arm is found out in seconds, not the default 30.
+    cfg.devices.arm = dataclasses.replace(cfg.devices.arm, move_timeout_s=3.0)
+    sup = Supervisor(cfg)
+    ctl = ControlService(sup)
+    ctl.install()
+    await sup.start()
+    try:
+        await _ready(sup)
+        yield sup, ctl
+    finally:
+        await ctl.close()
+        await sup.close()
+
+
+@pytest.mark.parametrize("method", ["adaptive", "paper"])
+async def test_grasp_succeeds_and_the_object_is_held(daemon, method: str) -> None:
+    sup, ctl = daemon
+    assert sup.rig is not None
+    record = ctl.start_grasp(method)
+    with pytest.raises(GraspBusy):
+        ctl.start_grasp(method)
+    await asyncio.wait_for(ctl.wait(record.id), 60)
+    assert record.outcome == Outcome.SUCCEEDED, record.reason
+    assert 1 <= len(record.repetitions) <= 30
+    assert record.repetitions[-1]["reached"]
+    # The scorer's view (truth): the object really is in the jaws, lifted off its post.
+    truth = sup.rig.truth()["object"]
+    assert truth["held"] and not truth["knocked"]
+    assert truth["base_mm"][2] > 40.0 + 30.0
+
+
+async def test_grasp_refused_while_estopped(daemon) -> None:
+    sup, ctl = daemon
+    await sup.emergency_stop("test")
+    with pytest.raises(NotReady):
+        ctl.start_grasp()
+    await sup.reset()
+    await _ready(sup)
+    record = ctl.start_grasp()
+    await asyncio.wait_for(ctl.wait(record.id), 60)
+    assert record.outcome == Outcome.SUCCEEDED, record.reason
+
+
+async def test_fault_during_grasp_ends_it_faulted(daemon) -> None:
+    sup, ctl = daemon
+    assert sup.rig is not None
+    sup.rig.set_fault("arm", "no_answer")
+    record = ctl.start_grasp()
+    await asyncio.wait_for(ctl.wait(record.id), 60)
+    assert record.outcome == Outcome.FAULTED
+    assert "arm" in (record.reason or "")
+    assert sup.devices["arm"].fault is not None  # latched
+
+
+async def test_lost_target_when_the_object_is_gone(daemon) -> None:
+    sup, ctl = daemon
+    assert sup.rig is not None
+    sup.rig.place_object(2000.0, 0.0, 40.0)  # far outside both views
+    record = ctl.start_grasp()
+    await asyncio.wait_for(ctl.wait(record.id), 60)
+    assert record.outcome == Outcome.LOST_TARGET
