@@ -86,6 +86,7 @@ class SerialLine:
                 bytesize=c.bytesize,
                 parity=c.parity,
                 stopbits=c.stopbits,
+                exclusive=True,  # two drivers on one port would steal each other's replies
             )
         except (OSError, serial.SerialException, ValueError) as e:
             self._reader = self._writer = None

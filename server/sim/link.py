@@ -85,8 +85,9 @@ class PtyLink:
                     os.close(fd)
         self._master = self._slave = None
         self._chunks.put_nowait(b"")
+        # A pulled USB adapter takes its /dev/serial/by-id link with it; a stale link here
+        # would point at a pts number the kernel may hand to another process's pty.
+        self.path.unlink(missing_ok=True)
 
     def remove(self) -> None:
         self.close()
-        with contextlib.suppress(FileNotFoundError):
-            self.path.unlink()
