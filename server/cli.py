@@ -39,6 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_serve(sub, common)
+    from server.sim.service import add_sim_parser
+
+    add_sim_parser(sub, [common])
     return parser
 
 
@@ -96,6 +99,7 @@ async def _run_daemon(config: DaemonConfig) -> int:
     from aiohttp import web
 
     from server.api.app import make_app
+    from server.daemon.control import ControlService
     from server.daemon.supervisor import Supervisor
 
     loop = asyncio.get_running_loop()
@@ -104,11 +108,13 @@ async def _run_daemon(config: DaemonConfig) -> int:
         loop.add_signal_handler(sig, stop.set)
 
     supervisor = Supervisor(config)
+    control = ControlService(supervisor)
+    control.install()
     runner: web.AppRunner | None = None
     try:
         await supervisor.start()
         runner = web.AppRunner(
-            make_app(supervisor),
+            make_app(supervisor, control=control),
             handle_signals=False,
             access_log_format='remote=%a request="%r" status=%s bytes=%b duration_s=%Tf',
         )
@@ -125,6 +131,7 @@ async def _run_daemon(config: DaemonConfig) -> int:
             log.warning("event=exposed host=%s detail=%s", host, "API reachable without a token")
         await stop.wait()
         log.info("event=stopping")
+        await control.close()
         await supervisor.halt_all()
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM):

@@ -17,9 +17,12 @@ from typing import Any
 import numpy as np
 from aiohttp import web
 
+from server.daemon.control import ControlService, GraspBusy
 from server.daemon.supervisor import Supervisor
+from server.devices.errors import NotReady
 
 SUPERVISOR = web.AppKey("supervisor", Supervisor)
+CONTROL = web.AppKey("control", ControlService)
 TOKEN = web.AppKey("token", str)
 API = "/api/v1"
 
@@ -71,9 +74,50 @@ async def get_events(request: web.Request) -> web.StreamResponse:
     return json_response({"events": events})
 
 
+def _error(status: int, code: str, message: str) -> web.Response:
+    return json_response({"error": {"code": code, "message": message}}, status)
+
+
+async def post_grasp(request: web.Request) -> web.StreamResponse:
+    control = request.app[CONTROL]
+    method = None
+    if request.can_read_body:
+        try:
+            body = await request.json()
+        except ValueError:
+            return _error(400, "bad_json", "the body is not JSON")
+        if not isinstance(body, dict):
+            return _error(422, "bad_body", "the body must be a JSON object")
+        method = body.get("method")
+    try:
+        record = control.start_grasp(method)
+    except GraspBusy as e:
+        return _error(409, "grasp_running", str(e))
+    except NotReady as e:
+        return _error(503, "not_ready", str(e))
+    except ValueError as e:
+        return _error(422, "bad_method", str(e))
+    return json_response({"id": record.id, "state": record.state}, 202)
+
+
+async def get_grasp(request: web.Request) -> web.StreamResponse:
+    record = request.app[CONTROL].grasp(request.match_info["id"])
+    if record is None:
+        return _error(404, "no_such_grasp", f"no grasp {request.match_info['id']!r}")
+    return json_response(record.as_dict())
+
+
+async def post_grasp_cancel(request: web.Request) -> web.StreamResponse:
+    cancelled = await request.app[CONTROL].cancel()
+    return json_response({"cancelled": cancelled})
+
+
 ROUTES: list[tuple[str, str, Handler]] = [
     ("GET", f"{API}/state", get_state),
     ("GET", f"{API}/events", get_events),
+    ("POST", f"{API}/grasp", post_grasp),
+    ("GET", f"{API}/grasp/{{id}}", get_grasp),
+    ("POST", f"{API}/grasp/cancel", post_grasp_cancel),
 ]
 
 
@@ -90,10 +134,13 @@ async def _require_token(request: web.Request, handler: Handler) -> web.StreamRe
     return await handler(request)
 
 
-def make_app(supervisor: Supervisor, token: str | None = None) -> web.Application:
+def make_app(
+    supervisor: Supervisor, token: str | None = None, control: ControlService | None = None
+) -> web.Application:
     """The API over ``supervisor``; ``token`` defaults to the config's [server] token."""
     app = web.Application(middlewares=[_require_token])
     app[SUPERVISOR] = supervisor
+    app[CONTROL] = control or ControlService(supervisor)
     token = token if token is not None else supervisor.config.server.token
     if token:
         app[TOKEN] = token
