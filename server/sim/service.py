@@ -524,6 +524,7 @@ def _positive(text: str) -> float:
 
 DEFAULT_PORTS_JSON = "/tmp/graspd-sim/ports.json"
 
+
 def _port(text: str) -> int:
     v = int(text)
     if not 0 <= v <= 65535:
