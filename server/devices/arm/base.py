@@ -1,0 +1,47 @@
+"""The contract every arm driver keeps: Cartesian moves of the gripper point P and the jaws.
+
+Units at this edge: millimetres and degrees, in the robot frame R (RIG.md). Cartesian
+targets outside the workspace raise ``LimitError`` before anything is sent; a jaw opening
+outside the gripper's range is clipped, and the ``CommandResult`` says so.
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+
+from server.devices.base import CommandResult, Device
+
+
+class ArmBase(Device):
+    kind = "arm"
+
+    @abstractmethod
+    async def move_to(
+        self, x: float, y: float, z: float, pitch_deg: float = 0.0, roll_deg: float = 0.0
+    ) -> CommandResult:
+        """Move P to ``(x, y, z)`` mm with the gripper at this pitch and roll; wait for it."""
+
+    @abstractmethod
+    async def move_by(self, dx: float, dy: float, dz: float) -> CommandResult:
+        """Move P by a Cartesian offset (mm), pitch and roll kept; wait for it."""
+
+    @abstractmethod
+    async def set_jaw(self, mm: float) -> CommandResult:
+        """Set the jaw opening (mm), clipped to the gripper's range; wait for it."""
+
+    @abstractmethod
+    async def open_jaw(self) -> CommandResult:
+        """Open the jaws fully."""
+
+    @abstractmethod
+    async def close_jaw(self) -> CommandResult:
+        """Close the jaws (they stop on whatever is between them)."""
+
+    @abstractmethod
+    def pose(self) -> dict[str, float | None]:
+        """The last reported pose: ``x_mm, y_mm, z_mm, pitch_deg, roll_deg``."""
+
+    @property
+    @abstractmethod
+    def jaw_mm(self) -> float | None:
+        """The commanded jaw opening (the paper's G_w); None until one was commanded."""
