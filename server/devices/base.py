@@ -17,7 +17,7 @@ from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
 from typing import Any
 
-from server.devices.errors import DeviceError, NotReady
+from server.devices.errors import DeviceDisconnected, DeviceError, NotReady
 from server.devices.events import DeviceState, EventBus, StateEvent
 
 log = logging.getLogger("graspd.devices")
@@ -159,6 +159,9 @@ class Device(ABC):
             yield
         except DeviceError as e:
             self.latch(str(e))
+            if isinstance(e, DeviceDisconnected):
+                # Lost now, not at the next quiet poll: a reset must re-home.
+                await self._drop()
             # Callers several devices away (a grasp's outcome) need to know which one.
             raise type(e)(f"{self.name}: {e}") from e
         finally:
