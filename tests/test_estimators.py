@@ -8,6 +8,7 @@ same rendered frames. The adaptive method learns from the moves it has seen.
 from __future__ import annotations
 
 import math
+import zlib
 
 import numpy as np
 import pytest
@@ -54,7 +55,7 @@ def _trial(rng: np.random.Generator, delta_deg: float, steps: int = 5) -> dict[s
     u = o[:2] / np.linalg.norm(o[:2])
     p = (
         o
-        + np.array([*(-u * rng.uniform(60, 90)), 0.0])
+        + np.array([*(-u * rng.uniform(50, 80)), 0.0])
         + np.array([0, rng.uniform(-25, 25), rng.uniform(0, 35)])
     )
     angles = {s: aim_angles(head, s, o + rng.normal(0, 1.0, 3), AXES) for s in ("left", "right")}
@@ -88,7 +89,7 @@ def _trial(rng: np.random.Generator, delta_deg: float, steps: int = 5) -> dict[s
 @pytest.mark.parametrize("name", list(RANGES))
 def test_estimate_errors_by_delta_range(name: str, capsys) -> None:
     lo, hi = RANGES[name]
-    rng = np.random.default_rng(hash(name) % 1000)
+    rng = np.random.default_rng(zlib.crc32(name.encode()))  # str hash() is salted per run
     totals: dict[str, list[float]] = {"paper": [], "lsq": [], "adaptive": []}
     for _ in range(8):
         for m, e in _trial(rng, rng.uniform(lo, hi)).items():

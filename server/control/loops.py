@@ -31,7 +31,13 @@ from server.devices.camera.base import CameraBase
 from server.devices.errors import DeviceError, LimitError, NotReady
 from server.devices.ptu.base import PanTiltBase
 from server.pipeline.affine import lsq_displacement
-from server.pipeline.estimator import DisplacementEstimator, StereoObservation
+from server.pipeline.broyden import BroydenEstimator
+from server.pipeline.estimator import (
+    METHODS,
+    DisplacementEstimator,
+    Estimator,
+    StereoObservation,
+)
 from server.pipeline.features import FeatureParams, ImageFeatures, extract
 
 log = logging.getLogger("graspd.control")
@@ -173,6 +179,16 @@ class GraspRecord:
 Listener = Callable[[str, dict[str, Any]], None]
 
 
+ALL_METHODS = (*METHODS, "broyden")
+
+
+def make_estimator(method: str, stripe_length_mm: float = 32.0) -> Estimator:
+    """The estimate by name: ours (paper, lsq, adaptive) or the Broyden baseline."""
+    if method == "broyden":
+        return BroydenEstimator()
+    return DisplacementEstimator(method, stripe_length_mm)
+
+
 class GraspLoop:
     """One grasp: approach the reference point by eq 8, then the ballistic grasp."""
 
@@ -184,11 +200,12 @@ class GraspLoop:
         method: str = "adaptive",
         features: FeatureParams | None = None,
         listener: Listener | None = None,
+        estimator: Estimator | None = None,
     ) -> None:
         self.rig = rig
         self.vergence = vergence
         self.params = params or GraspParams()
-        self.estimator = DisplacementEstimator(method, self.params.stripe_length_mm)
+        self.estimator = estimator or make_estimator(method, self.params.stripe_length_mm)
         self.features = features or FeatureParams()
         self.listener = listener
         self.fault_reason: str | None = None
@@ -287,6 +304,15 @@ class GraspLoop:
             xyz = self._arm_xyz()
             t0 = time.monotonic()
             est = self.estimator.estimate(obs, xyz)
+            if est.probe is not None:  # an exploratory move the method asked for
+                record.repetitions.append(
+                    {"repetition": rep, "time": time.time(), "arm_mm": xyz.tolist(),
+                     "probe_mm": est.probe.tolist(), "reached": False}
+                )  # fmt: skip
+                self._emit("grasp_probe", {"id": record.id, **record.repetitions[-1]})
+                await self._move_by(est.probe)
+                feats = await look(self.rig, time.monotonic(), self.features)
+                continue
             step = approach_step(est.delta, xyz, p)
             record.final_error_mm = step.error.tolist()
             entry = {

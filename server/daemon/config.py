@@ -179,6 +179,21 @@ def parse_config(
     return config
 
 
+def load_dataclass(cls: type[T], path: str | os.PathLike[str]) -> T:
+    """Any typed settings dataclass from a TOML file, as strict as the daemon's config."""
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            data = tomllib.load(f)
+        return build(cls, data, base=cls())
+    except FileNotFoundError:
+        raise ConfigError(path, "no such file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(path, f"not valid TOML: {e}") from None
+    except _Invalid as e:
+        raise ConfigError(path, str(e)) from None
+
+
 def _explicit(data: Mapping[str, Any], *keys: str) -> bool:
     """Whether the document itself sets the dotted key (not a default)."""
     node: Any = data

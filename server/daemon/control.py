@@ -15,7 +15,13 @@ from collections.abc import Callable
 from typing import Any
 
 from server.control.grasp import GraspParams
-from server.control.loops import GraspLoop, GraspRecord, RigHandles, VergenceLoop
+from server.control.loops import (
+    ALL_METHODS,
+    GraspLoop,
+    GraspRecord,
+    RigHandles,
+    VergenceLoop,
+)
 from server.daemon.config import ControlConfig
 from server.daemon.supervisor import Supervisor
 from server.devices.arm.base import ArmBase
@@ -23,7 +29,7 @@ from server.devices.camera.base import CameraBase
 from server.devices.errors import NotReady
 from server.devices.events import DeviceState, StateEvent
 from server.devices.ptu.base import PanTiltBase
-from server.pipeline.estimator import METHODS
+from server.pipeline.estimator import Estimator
 
 log = logging.getLogger("graspd.control")
 KEEP_GRASPS = 50
@@ -135,15 +141,22 @@ class ControlService:
             max_repetitions=c.max_repetitions,
         )
 
-    def start_grasp(self, method: str | None = None) -> GraspRecord:
-        """Start a grasp; raises GraspBusy while one runs, NotReady if the rig is not."""
+    def start_grasp(
+        self, method: str | None = None, estimator: Estimator | None = None
+    ) -> GraspRecord:
+        """Start a grasp; raises GraspBusy while one runs, NotReady if the rig is not.
+
+        ``estimator`` replaces the named method (the experiment harness's oracle)."""
         if self.running is not None:
             raise GraspBusy(f"grasp {self._current.id if self._current else '?'} is running")
-        method = method or self.config.grasp_method
-        if method not in METHODS:
-            raise ValueError(f"method must be one of {', '.join(METHODS)}")
+        method = estimator.method if estimator is not None else method or self.config.grasp_method
+        if estimator is None and method not in ALL_METHODS:
+            raise ValueError(f"method must be one of {', '.join(ALL_METHODS)}")
         self.require_ready()
-        loop = GraspLoop(self.handles(), self.vergence, self.params(), method, listener=self._emit)
+        loop = GraspLoop(
+            self.handles(), self.vergence, self.params(), method,
+            listener=self._emit, estimator=estimator,
+        )  # fmt: skip
         record = GraspRecord()
         self._grasps[record.id] = record
         while len(self._grasps) > KEEP_GRASPS:

@@ -59,13 +59,16 @@ class Supervisor:
         *,
         devices: Iterable[Device] | None = None,
         bus: EventBus | None = None,
+        rig: SimRig | None = None,
     ) -> None:
         """``devices``: use these instead of building them from the config (tests); they must
-        publish on ``bus``."""
+        publish on ``bus``. ``rig``: the simulated rig to run when the config says simulated
+        (the experiment harness prepares each trial's); else one is made from the config."""
         self.config = config or DaemonConfig()
         self.bus = bus or EventBus()
         self.devices: dict[str, Device] = {}
         self.rig: SimRig | None = None
+        self._given_rig = rig
         self._given = list(devices) if devices is not None else None
         self._events: deque[StateEvent] = deque(maxlen=EVENT_LOG_SIZE)
         self._last_fault: dict[str, dict[str, Any]] = {}
@@ -142,7 +145,7 @@ class Supervisor:
             from server.sim.rig import SimRig
 
             self._workdir = Path(tempfile.mkdtemp(prefix="graspd-rig-"))
-            self.rig = SimRig(seed=cfg.rig.seed, time_scale=cfg.rig.time_scale)
+            self.rig = self._given_rig or SimRig(seed=cfg.rig.seed, time_scale=cfg.rig.time_scale)
             ports = await self.rig.start(self._workdir)
             devices_cfg = _on_ports(devices_cfg, ports)
             cameras = [

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -54,6 +55,21 @@ class Estimate:
     method: str
     jacobian: np.ndarray | None = None
     """The 4 x 3 image Jacobian used (lsq, adaptive)."""
+    probe: np.ndarray | None = None
+    """A move the method asks for before it can estimate (exploratory moves), mm."""
+
+
+class Estimator(Protocol):
+    """What the grasp loop needs of an estimate: ours, the baselines and the oracle."""
+
+    method: str
+    stripe_width_mm: float
+
+    def reset(self) -> None: ...
+
+    def estimate(self, obs: StereoObservation, arm_xyz: np.ndarray) -> Estimate: ...
+
+    def cameras_moved(self) -> None: ...
 
 
 class DisplacementEstimator:

@@ -49,7 +49,6 @@ from server.sim.faults import CAMERA_MODES, SERIAL_MODES
 if TYPE_CHECKING:
     from aiohttp import web
 
-    from server.sim.emulators.isel import IselEmulator
     from server.sim.mjpeg import FrameProducer
     from server.sim.rig import SimRig
 
@@ -166,17 +165,6 @@ def _side(request: web.Request) -> str:
     if side not in CAMERAS:
         raise ApiError(404, "not_found", f"no side {side!r}; expected left or right")
     return side
-
-
-def _displace_carriage(stand: IselEmulator, axis: int, mm: float) -> None:
-    """Push a carriage by hand: it moves, the controller's step counter stays as it was.
-
-    A stepper controller counts the steps it issued; with no encoder it cannot see a
-    carriage moved for it, so its position report keeps the old value.
-    """
-    before = stand._phys_steps(axis)
-    stand.axes[axis].set_position(mm)
-    stand._offset[axis] += stand._phys_steps(axis) - before
 
 
 # -- the service ---------------------------------------------------------------------------------
@@ -352,7 +340,7 @@ class SimService:
             self.rig.move_stand(**pose)
         for i, mm in enumerate(axes):
             if mm is not None:
-                _displace_carriage(self.rig.stand, i, mm)
+                self.rig.stand.displace_to(i, mm)
         return _json({"stand": self.rig.truth()["stand"]})
 
     async def _bump(self, request: web.Request) -> web.Response:

@@ -88,6 +88,13 @@ class IselEmulator(SerialEmulator):
         x, y, z = (a.position() for a in self.axes)
         return (x, y, z)
 
+    def displace_to(self, axis: int, mm: float) -> None:
+        """Push a carriage by hand to ``mm``, behind the controller's back: a stepper has no
+        encoder, so the step counter (what ``@0P`` reports) keeps its value."""
+        before = self._phys_steps(axis)
+        self.axes[axis].set_position(mm)
+        self._offset[axis] += self._phys_steps(axis) - before
+
     @property
     def referenced(self) -> tuple[bool, bool, bool]:
         x, y, z = self._referenced
