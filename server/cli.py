@@ -42,6 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
     from server.sim.service import add_sim_parser
 
     add_sim_parser(sub, [common])
+    from server.experiments.cli import add_experiment_parser
+
+    add_experiment_parser(sub, [common])
     return parser
 
 
@@ -72,6 +75,10 @@ def _add_serve(sub: Subparsers[argparse.ArgumentParser], common: argparse.Argume
 
 
 def _serve(args: argparse.Namespace) -> int:
+    import ipaddress
+    import os
+    import secrets
+
     from server.daemon.config import ConfigError, DaemonConfig, load_config
 
     try:
@@ -84,8 +91,22 @@ def _serve(args: argparse.Namespace) -> int:
         server.host = args.host
     if args.port is not None:
         server.port = args.port
-    if args.token is not None:
-        server.token = args.token
+    # The token: --token, else GRASPD_TOKEN, else the config's; an empty one is none.
+    server.token = args.token or os.environ.get("GRASPD_TOKEN") or server.token or None
+    try:
+        loopback = server.host == "localhost" or ipaddress.ip_address(server.host).is_loopback
+    except ValueError:
+        loopback = False  # a name, or "" (every interface): not known to stay on this host
+    if server.token is None and not loopback:
+        print(
+            f"graspd: refusing to bind {server.host!r} without a token: whoever reaches it could"
+            " move the robot. Set [server] token in the config, --token or GRASPD_TOKEN.",
+            file=sys.stderr,
+        )
+        return 2
+    if server.token is None:
+        server.token = secrets.token_urlsafe(24)
+        print(f"graspd: API token for this run (none configured): {server.token}", flush=True)
     try:
         return asyncio.run(_run_daemon(config))
     except KeyboardInterrupt:  # a second Ctrl-C while shutting down
@@ -116,6 +137,7 @@ async def _run_daemon(config: DaemonConfig) -> int:
         runner = web.AppRunner(
             make_app(supervisor, control=control),
             handle_signals=False,
+            shutdown_timeout=2.0,  # the API ends its streams and websockets itself
             access_log_format='remote=%a request="%r" status=%s bytes=%b duration_s=%Tf',
         )
         await runner.setup()
@@ -127,8 +149,6 @@ async def _run_daemon(config: DaemonConfig) -> int:
             log.error("event=bind_failed host=%s port=%s error=%s", host, port, str(e))
             return 1
         log.info("event=listening url=%s config=%s", f"http://{host}:{port}", config.path)
-        if host not in ("127.0.0.1", "localhost", "::1") and not config.server.token:
-            log.warning("event=exposed host=%s detail=%s", host, "API reachable without a token")
         await stop.wait()
         log.info("event=stopping")
         await control.close()

@@ -83,6 +83,8 @@ def approach_step(delta: np.ndarray, arm_xyz: np.ndarray, p: GraspParams) -> Ste
     n = float(np.linalg.norm(cmd))
     if n > p.max_step_mm:
         cmd = cmd * (p.max_step_mm / n)
+    # Never ask for P below the table clearance: a wrong estimate stops at the floor.
+    cmd[2] = max(float(cmd[2]), p.z_min_mm - float(arm_xyz[2]))
     return Step(error, cmd, reached)
 
 

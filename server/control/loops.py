@@ -120,13 +120,20 @@ class VergenceLoop:
             self.last_error_px[side] = ctl.error_px(uv)
             dpan, dtilt = ctl.step(uv)
             if dpan or dtilt:
-                moves[side] = (dpan, dtilt)
-                self._pending[side] = ((dpan, dtilt), uv)
+                moves[side] = ((dpan, dtilt), uv)
         if not moves:
             return False
-        await asyncio.gather(
-            *(self.rig.ptus[s].move_by(dp, dt, wait=True) for s, (dp, dt) in moves.items())
+        results = await asyncio.gather(
+            *(self.rig.ptus[s].move_by(*m, wait=True) for s, (m, _) in moves.items()),
+            return_exceptions=True,
         )
+        # Only a move that was made may teach its loop the gain.
+        for (side, move), result in zip(moves.items(), results, strict=True):
+            if not isinstance(result, BaseException):
+                self._pending[side] = move
+        for result in results:
+            if isinstance(result, BaseException):
+                raise result
         self.steps += 1
         return True
 
@@ -366,7 +373,6 @@ class GraspLoop:
             obs.view("left"), obs.view("right"), p.stripe_length_mm,
             obs.jaw_mm + self.estimator.stripe_width_mm, obs.gripper_yaw,
         )  # fmt: skip
-        before = {s: o.o for s in SIDES if (o := feats[s].obj) is not None}
         await self._move_to(np.array([xyz[0], xyz[1], plan.above[2]]))
         await self._move_to(plan.above)
         await self.rig.arm.set_jaw(p.jaw_open_mm)
@@ -380,18 +386,19 @@ class GraspLoop:
         # near that point, a stripe's half-spacing away.)
         lift_img = jac @ (plan.lift - plan.grasp)
         for k, s in enumerate(SIDES):
-            if s not in before:
+            obj_before = feats[s].obj
+            if obj_before is None:
                 continue
-            target = (
-                before[s]
-                + lift_img[2 * k : 2 * k + 2]
-                + jac[2 * k : 2 * k + 2] @ (plan.grasp - (xyz + delta))
-            )
+            target = obj_before.o + lift_img[2 * k : 2 * k + 2]
             g = feats[s].gripper
             radius = 0.3 * (g.g_w if g is not None else 40.0)
+            g_after = after[s].gripper
+            stripes = {b.label for b in g_after.stripes} if g_after is not None else set()
             near = [
                 b for b in after[s].blobs
-                if float(np.hypot(b.centroid[0] - target[0], b.centroid[1] - target[1])) < radius
+                if b.label not in stripes
+                and b.area >= 0.4 * obj_before.area
+                and float(np.hypot(b.centroid[0] - target[0], b.centroid[1] - target[1])) < radius
             ]  # fmt: skip
             if not near:
                 raise GraspError(Outcome.FAILED, f"the object was not held after the lift ({s})")

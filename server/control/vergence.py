@@ -33,7 +33,8 @@ class AxisLoop:
         if abs(moved_rad) < self.learn_min_rad:
             return
         measured = image_motion_px / moved_rad
-        if measured * self.gain_px_per_rad <= 0:
+        ratio = measured / self.gain_px_per_rad
+        if not 0.2 <= ratio <= 5.0:
             return  # the object moved by itself, or was mis-detected: not a measurement
         w = 1.0 if self.learnt == 0 else 0.5
         self.gain_px_per_rad = (1 - w) * self.gain_px_per_rad + w * measured

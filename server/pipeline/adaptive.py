@@ -31,8 +31,9 @@ class RlsJacobian:
     prior_moves: float = 1.0
     """Confidence in the model (C = 0), in equivalent moves of ``move_scale_mm``."""
     move_scale_mm: float = 20.0
-    min_move_mm: float = 1.5
-    """Moves shorter than this teach nothing (the arm's resolution is a few mm)."""
+    min_move_mm: float = 8.0
+    """Moves shorter than this teach nothing: against the arm's resolution (2-3.5 mm) and
+    the pose report's 0.1 mm they are mostly quantisation."""
     gate: float = 0.06
     """Learn only from a move whose image motion the model misses by more than this
     fraction: below it the residual is the weak-perspective model's second-order error along

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -13,6 +14,8 @@ from server.pipeline.features import ImageFeatures
 from server.pipeline.paper import CameraView, paper_displacement
 
 METHODS = ("paper", "lsq", "adaptive")
+IMAGE_CENTRE = np.array([384.0, 288.0, 384.0, 288.0])
+"""Where the optical axes are taken to meet the images (both cameras, u v u v)."""
 
 
 @dataclass(frozen=True)
@@ -38,6 +41,17 @@ class StereoObservation:
         assert f.gripper is not None and f.obj is not None
         g = f.gripper
         return CameraView(pan, tilt, g.p, f.obj.o, g.g_l, g.g_w, g.axis_dir, g.lateral_dir)
+
+    def gripper_scales(self) -> np.ndarray:
+        """Each image's scale at the gripper: the root of its stripe parallelogram's area."""
+        out = []
+        for f in (self.left, self.right):
+            g = f.gripper
+            assert g is not None
+            a, b = g.axis_dir, g.lateral_dir
+            sin = abs(float(a[0] * b[1] - a[1] * b[0]))  # the 2-D cross product
+            out.append(np.sqrt(g.g_l * g.g_w * sin))
+        return np.array(out)
 
     def gripper_points(self) -> np.ndarray:
         assert self.left.gripper is not None and self.right.gripper is not None
@@ -88,6 +102,7 @@ class DisplacementEstimator:
         self.rls = RlsJacobian()
         self._last_points: np.ndarray | None = None
         self._last_arm: np.ndarray | None = None
+        self._last_scales: np.ndarray | None = None
 
     def reset(self) -> None:
         self.rls = RlsJacobian()
@@ -100,6 +115,11 @@ class DisplacementEstimator:
         g_w = obs.jaw_mm + self.stripe_width_mm
         if self.method == "paper":
             delta, _ = paper_displacement(left, right, self.G_l, g_w)
+            # The paper's gripper pointed along x, so its stripes gave the x and y directions.
+            # Ours points radially (no wrist yaw): its eqs then give the displacement in the
+            # gripper's axes, which the arm's reported heading turns into the robot's.
+            c, s_ = math.cos(obs.gripper_yaw), math.sin(obs.gripper_yaw)
+            delta = np.array([c * delta[0] - s_ * delta[1], s_ * delta[0] + c * delta[1], delta[2]])
             return Estimate(delta, "paper")
         delta, j_model = lsq_displacement(left, right, self.G_l, g_w, obs.gripper_yaw)
         if self.method == "lsq":
@@ -108,9 +128,22 @@ class DisplacementEstimator:
 
     def _adaptive(self, obs: StereoObservation, arm_xyz: np.ndarray, j_model: np.ndarray):
         pts = obs.gripper_points()
-        if self._last_points is not None and self._last_arm is not None:
-            self.rls.update(j_model, arm_xyz - self._last_arm, pts - self._last_points)
+        scales = obs.gripper_scales()
+        if (
+            self._last_points is not None
+            and self._last_arm is not None
+            and self._last_scales is not None
+        ):
+            # A move in depth also shifts an off-centre point radially by the change of
+            # scale, which the stripes measure: take that out, so that the correction learns
+            # what the weak-perspective model really misses, not perspective it need not
+            # model (with the cameras verged on O, the separation has no such term).
+            ratio = np.repeat(scales / self._last_scales, 2)
+            expansion = (self._last_points - IMAGE_CENTRE) * (ratio - 1.0)
+            dimg = pts - self._last_points - expansion
+            self.rls.update(j_model, arm_xyz - self._last_arm, dimg)
         self._last_points, self._last_arm = pts, np.array(arm_xyz, float)
+        self._last_scales = scales
         j = self.rls.jacobian(j_model)
         delta = np.asarray(np.linalg.lstsq(j, obs.separations(), rcond=None)[0])
         return Estimate(delta, "adaptive", j)

@@ -20,6 +20,7 @@ from server.pipeline.segmentation import (
     Blob,
     Segmentation,
     SegmentationParams,
+    axis_length,
     extent_along,
     segment,
 )
@@ -42,11 +43,12 @@ class GripperFeatures:
     g_l: float
     """Stripe image length (px)."""
     g_w: float
-    """Image distance between the stripes across their direction (px)."""
+    """Image distance between the stripes' centroids (px): the parallelogram's side."""
     axis_dir: np.ndarray
     """Unit image direction of the gripper's axis (stripes), oriented toward robot +x."""
     lateral_dir: np.ndarray
-    """Unit image direction from the right stripe to the left one, oriented toward +y."""
+    """Unit image direction from one stripe's centroid to the other's, oriented toward +y
+    (the image of the gripper's lateral axis)."""
     stripes: tuple[Blob, Blob]
 
 
@@ -75,7 +77,9 @@ UP = np.array([0.0, -1.0])  # image of robot +x
 LEFT = np.array([-1.0, 0.0])  # image of robot +y
 
 
-def find_gripper(blobs: list[Blob], p: FeatureParams) -> GripperFeatures | None:
+def find_gripper(
+    blobs: list[Blob], p: FeatureParams, seg: Segmentation | None = None
+) -> GripperFeatures | None:
     stripes = [b for b in blobs if b.elongation >= p.stripe_min_elongation]
     best: tuple[float, GripperFeatures] | None = None
     max_angle = np.radians(p.stripe_max_angle_deg)
@@ -92,14 +96,19 @@ def find_gripper(blobs: list[Blob], p: FeatureParams) -> GripperFeatures | None:
             axis /= np.linalg.norm(axis)
             sep = cb - ca
             along = float(sep @ axis)
-            across = sep - along * axis
-            g_w = float(np.linalg.norm(across))
+            gap = float(np.linalg.norm(sep - along * axis))
             g_l = (a.length + b.length) / 2
             # A jaw pair stands side by side: small offset along, a gap of about a length.
-            if g_w < 0.25 * g_l or g_w > 2.5 * g_l or abs(along) > 0.5 * g_l:
+            if gap < 0.25 * g_l or gap > 2.5 * g_l or abs(along) > 0.5 * g_l:
                 continue
+            if seg is not None:  # the sub-pixel length, once the pair is plausible
+                g_l = (axis_length(seg, a) + axis_length(seg, b)) / 2
             score = da / max_angle + (ratio - 1) + abs(along) / g_l
-            lateral = _orient(across / g_w, LEFT)
+            # The centroids are apart along the gripper's lateral axis, so their separation
+            # is that axis' image: the parallelogram's other side (Fig. 5), which in an
+            # oblique view is not perpendicular to the stripes.
+            g_w = float(np.linalg.norm(sep))
+            lateral = _orient(sep / g_w, LEFT)
             feat = GripperFeatures((ca + cb) / 2, g_l, g_w, axis, lateral, (a, b))
             if best is None or score < best[0]:
                 best = (score, feat)
@@ -134,7 +143,7 @@ def extract(img: np.ndarray, p: FeatureParams | None = None) -> ImageFeatures:
     # A blob cut by the image border has a false centroid and length: not trusted.
     h, w = img.shape[:2]
     whole = [b for b in seg.blobs if _inside(b.bbox, w, h)]
-    g = find_gripper(whole, p)
+    g = find_gripper(whole, p, seg)
     o = find_object(whole, g, p)
     width = None
     if o is not None:

@@ -70,12 +70,15 @@ class Segmentation:
     blobs: list[Blob]
     labels: np.ndarray
     """Component label per pixel (0: background)."""
+    contrast: np.ndarray
+    """Grey level above the local background, per pixel (float32)."""
 
 
 def segment(img: np.ndarray, p: SegmentationParams | None = None) -> Segmentation:
     """Connected bright components with their moments."""
     p = p or SegmentationParams()
     mask, bg = binarise(img, p)
+    contrast_img = cv2.subtract(img.astype(np.float32), bg.astype(np.float32))
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     out: list[Blob] = []
     for i in range(1, n):
@@ -85,8 +88,7 @@ def segment(img: np.ndarray, p: SegmentationParams | None = None) -> Segmentatio
         roi_lab = labels[y : y + h, x : x + w] == i
         # Contrast over the background, saturated: the interior weighs evenly whatever the
         # light, while anti-aliased edge pixels keep the centroid sub-pixel.
-        contrast = img[y : y + h, x : x + w].astype(np.float32) - bg[y : y + h, x : x + w]
-        weight = np.clip(contrast, 0, 2 * p.contrast) * roi_lab
+        weight = np.clip(contrast_img[y : y + h, x : x + w], 0, 2 * p.contrast) * roi_lab
         m = cv2.moments(weight)
         if m["m00"] <= 0:
             continue
@@ -107,7 +109,7 @@ def segment(img: np.ndarray, p: SegmentationParams | None = None) -> Segmentatio
                 label=i,
             )
         )
-    return Segmentation(out, labels)
+    return Segmentation(out, labels, contrast_img)
 
 
 def extent_along(seg: Segmentation, blob: Blob, direction: np.ndarray) -> float:
@@ -116,3 +118,39 @@ def extent_along(seg: Segmentation, blob: Blob, direction: np.ndarray) -> float:
     ys, xs = np.nonzero(seg.labels[y : y + h, x : x + w] == blob.label)
     proj = xs * direction[0] + ys * direction[1]
     return float(proj.max() - proj.min() + 1.0) if len(xs) else 0.0
+
+
+def axis_length(seg: Segmentation, blob: Blob, bin_px: float = 0.5, pad: int = 3) -> float:
+    """Sub-pixel length of an oblong blob along its major axis: the distance between the
+    half-height crossings of its contrast profile projected onto the axis.
+
+    Moments of the thresholded blob overstate the length of a blurred stripe (the ramp at
+    each end is cut by the threshold and over-weighted), by 2-4 % at our blur: enough to
+    bias every scale that G_l sets. Half height is where a symmetric blur leaves an edge.
+    """
+    x, y, w, h = blob.bbox
+    hh, ww = seg.labels.shape
+    x0, y0, x1, y1 = max(0, x - pad), max(0, y - pad), min(ww, x + w + pad), min(hh, y + h + pad)
+    near = cv2.dilate((seg.labels[y0:y1, x0:x1] == blob.label).astype(np.uint8), np.ones((5, 5)))
+    ys, xs = np.nonzero(near)
+    c = np.clip(seg.contrast[y0:y1, x0:x1][ys, xs], 0, None)
+    d = blob.direction
+    along = (xs + x0 - blob.centroid[0]) * d[0] + (ys + y0 - blob.centroid[1]) * d[1]
+    edges = np.arange(along.min() - bin_px, along.max() + 2 * bin_px, bin_px)
+    profile, _ = np.histogram(along, edges, weights=c)
+    centres = (edges[:-1] + edges[1:]) / 2
+    core = np.abs(centres) < blob.length / 4
+    if not core.any():
+        return blob.length
+    half = 0.5 * float(np.median(profile[core]))
+    above = np.nonzero(profile >= half)[0]
+    lo, hi = int(above[0]), int(above[-1])
+
+    def crossing(i_out: int, i_in: int) -> float:
+        a, b = profile[i_out], profile[i_in]
+        t = (half - a) / (b - a) if b != a else 0.5
+        return float(centres[i_out] + t * (centres[i_in] - centres[i_out]))
+
+    left = crossing(lo - 1, lo) if lo > 0 else float(centres[lo])
+    right = crossing(hi + 1, hi) if hi + 1 < len(profile) else float(centres[hi])
+    return right - left

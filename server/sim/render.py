@@ -1,9 +1,12 @@
 """Full-perspective renderer of the scene's convex solids into 768 x 576 grey frames.
 
-Painter's algorithm over convex solids (back faces culled within each solid), polygons
-filled by OpenCV with anti-aliased sub-pixel edges, then uneven light (a fixed gain map per
-camera: vignetting and a lamp gradient), slight blur and sensor noise from a pre-drawn bank.
-Lens distortion is applied to every vertex; edges are subdivided so that long edges bend.
+Painter's algorithm over convex solids (back faces culled within each solid), rasterised at
+twice the resolution and area-averaged down, so that edges are sub-pixel exact (OpenCV's
+polygon fill, with or without its anti-aliasing, grows a shape by half a pixel or more on
+every side, which would bias every length the controller measures); then uneven light (a
+fixed gain map per camera: vignetting and a lamp gradient), slight blur and sensor noise
+from a pre-drawn bank. Lens distortion is applied to every vertex; edges are subdivided so
+that long edges bend.
 """
 
 from __future__ import annotations
@@ -18,6 +21,27 @@ from server.sim.scene import TABLE, Solid
 
 SHIFT = 4  # sub-pixel bits for cv2.fillPoly
 SCALE = 1 << SHIFT
+SS = 2  # supersampling factor
+
+
+def shrink(poly: np.ndarray, d: float = 0.5) -> np.ndarray:
+    """Offset a convex polygon's edges inward by ``d`` pixels.
+
+    cv2.fillPoly (LINE_8) takes in every pixel the boundary touches, half a pixel too many
+    on each side on average; moving the edges in by half a pixel makes the covered area
+    the polygon's own.
+    """
+    if len(poly) < 3:
+        return poly
+    area2 = float(
+        np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1])
+    )
+    e = np.roll(poly, -1, axis=0) - poly
+    n = np.stack([-e[:, 1], e[:, 0]], axis=1) * (1.0 if area2 > 0 else -1.0)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
+    n_prev = np.roll(n, 1, axis=0)  # the edge ending at each vertex
+    miter = (n + n_prev) / np.maximum(1.0 + np.sum(n * n_prev, axis=1, keepdims=True), 0.2)
+    return np.asarray(poly + d * miter)
 
 
 @dataclass(frozen=True)
@@ -62,6 +86,9 @@ class Renderer:
         texture = np.asarray(cv2.GaussianBlur(noise_img, (0, 0), 3.0))
 
         self._background = np.clip(TABLE + texture * 3, 0, 255).astype(np.uint8)
+        self._background_ss = np.asarray(
+            cv2.resize(self._background, (width * SS, height * SS), interpolation=cv2.INTER_NEAREST)
+        )
         pad = 64
         bank = rng.normal(0.0, imaging.noise_sigma, (height + pad, width + pad))
         self._noise_pos = np.clip(bank, 0, 255).astype(np.uint8)
@@ -78,20 +105,23 @@ class Renderer:
         uv = np.clip(np.nan_to_num(uv, nan=-1e5), -1e5, 1e5)
         return np.round(uv * SCALE).astype(np.int32).reshape(-1, 1, 2)
 
+    @staticmethod
+    def _clean(uv: np.ndarray) -> np.ndarray:
+        return np.clip(np.nan_to_num(uv, nan=-1e5), -1e5, 1e5)
+
     def _draw_solid(
         self, img: np.ndarray, lab: np.ndarray | None, cam: Camera, s: Solid, light: float
     ) -> None:
         if s.cylinder is not None:
             base, radius, height = s.cylinder
             bottom, top = _cylinder_rings(base, radius, height)
-            pts = cam.project(np.vstack([bottom, top]))
-            hull = cv2.convexHull(self._to_fixed(pts))
+            pts = self._clean(cam.project(np.vstack([bottom, top])))
+            hull = cv2.convexHull(pts.astype(np.float32)).reshape(-1, 2).astype(np.float64)
             side_v, top_v = s.cyl_intensity
-            top_uv = self._to_fixed(cam.project(top))
-            self._fill(img, lab, [hull], side_v * light, s.cyl_labels[0])
+            self._fill(img, lab, hull, side_v * light, s.cyl_labels[0])
             # The top disc is visible whenever the camera is above it.
             if cam.pose.centre[2] > top[0, 2]:
-                self._fill(img, lab, [top_uv], top_v * light, s.cyl_labels[1])
+                self._fill(img, lab, self._clean(cam.project(top)), top_v * light, s.cyl_labels[1])
             return
         c = cam.pose.centre
         for face, value, label in zip(s.faces, s.intensity, s.labels, strict=True):
@@ -100,16 +130,19 @@ class Renderer:
                 continue  # back face
             edge = float(np.max(np.linalg.norm(face - np.roll(face, -1, axis=0), axis=1)))
             poly = _subdivide(face, 1 + int(edge // 40))
-            self._fill(img, lab, [self._to_fixed(cam.project(poly))], value * light, label)
+            self._fill(img, lab, self._clean(cam.project(poly)), value * light, label)
 
-    @staticmethod
     def _fill(
-        img: np.ndarray, lab: np.ndarray | None, polys: list[np.ndarray], value: float, label: int
+        self, img: np.ndarray, lab: np.ndarray | None, uv: np.ndarray, value: float, label: int
     ) -> None:
+        """Fill a polygon given in frame pixels into the supersampled image (and labels)."""
         v = int(np.clip(value, 0, 255))
-        cv2.fillPoly(img, polys, (v,), lineType=cv2.LINE_AA, shift=SHIFT)
+        # A frame pixel i spans [i - 0.5, i + 0.5]: its SS sub-pixels have centres at
+        # SS*i + (SS - 1)/2 ± ..., so frame coordinates map by SS*u + (SS - 1)/2.
+        ss = shrink(uv * SS + (SS - 1) / 2)
+        cv2.fillPoly(img, [self._to_fixed(ss)], (v,), lineType=cv2.LINE_8, shift=SHIFT)
         if lab is not None:
-            cv2.fillPoly(lab, polys, (label,), lineType=cv2.LINE_8, shift=SHIFT)
+            cv2.fillPoly(lab, [self._to_fixed(shrink(uv))], (label,), cv2.LINE_8, shift=SHIFT)
 
     # -- frames ----------------------------------------------------------------------------
 
@@ -123,12 +156,15 @@ class Renderer:
         noise: bool = True,
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """One frame (H x W uint8) and, on request, a label mask (uint16) of the same size."""
-        img: np.ndarray = self._background.copy()
+        big: np.ndarray = self._background_ss.copy()
         lab = np.zeros((self.height, self.width), np.uint16) if labels else None
         depth = [float(cam.depth(s.centre[None])[0]) for s in solids]
         for i in np.argsort(depth)[::-1]:  # far to near
             if depth[i] > 1.0:
-                self._draw_solid(img, lab, cam, solids[i], light)
+                self._draw_solid(big, lab, cam, solids[i], light)
+        img: np.ndarray = np.asarray(
+            cv2.resize(big, (self.width, self.height), interpolation=cv2.INTER_AREA)
+        )
         img = cv2.multiply(img, self._gain, scale=1.0 / 128)
         if self.imaging.blur_sigma > 0:
             img = cv2.GaussianBlur(img, (5, 5), self.imaging.blur_sigma)

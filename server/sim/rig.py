@@ -37,7 +37,7 @@ class SimRig:
         *,
         head: HeadParams | None = None,
         imaging: ImagingParams | None = None,
-        stand_axes_mm: tuple[float, float, float] = (100.0, 100.0, 300.0),
+        stand_axes_mm: tuple[float, float, float] = (0.0, 0.0, 0.0),
         obj: SceneObject | None = None,
         aim_error_deg: float = 3.0,
         ptu_zero_rad: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0),

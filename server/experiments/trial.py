@@ -1,0 +1,185 @@
+"""One trial: a prepared rig, the daemon's own supervisor and control loops, and a scorer.
+
+The scorer reads truth (it is the experimenter with a ruler); the controller does not.
+Device time runs at 0, so a trial costs what the code costs.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from server.control.grasp import Outcome
+from server.daemon.config import ControlConfig, DaemonConfig
+from server.daemon.control import ControlService
+from server.daemon.supervisor import Supervisor
+from server.devices.arm.base import ArmBase
+from server.devices.stand.base import StandBase
+from server.experiments.scenario import ProtocolConfig, TrialSpec
+from server.sim.oracle import OracleEstimator
+from server.sim.rig import SimRig
+
+DISTURBANCES = ("stand_moved", "stand_height", "baseline", "ptu_bumped", "object_moved")
+
+
+@dataclass
+class TrialResult:
+    index: int
+    seed: int
+    delta_range: tuple[float, float]
+    delta_deg: float
+    method: str
+    disturbance: str | None
+    outcome: str
+    reason: str
+    success: bool
+    """The object was held after the lift (truth)."""
+    error_mm: float | None
+    """True distance from the gripper point to the reference point when the loop stopped."""
+    error_xyz_mm: list[float] | None
+    """The same, per axis: reference − P (x, y, z), mm."""
+    repetitions: int
+    wall_s: float
+    curve: list[list[float]] = field(default_factory=list)
+    """Per repetition, the true per-axis distance |reference − P| (x, y, z), mm."""
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def make_rig(spec: TrialSpec) -> SimRig:
+    return SimRig(
+        seed=spec.seed % (1 << 31),
+        time_scale=0.0,
+        head=spec.head,
+        stand_axes_mm=spec.stand_axes_mm,
+        obj=spec.scene_object(),
+        aim_error_deg=spec.aim_error_deg,
+        ptu_zero_rad=spec.ptu_zero_rad,
+        kin_error_scale=spec.kin_error_scale,
+    )
+
+
+def reference_point(truth: dict[str, Any], d_x_mm: float) -> np.ndarray:
+    """D_x before the object's true centre of gravity, toward the base (RIG.md)."""
+    o = np.array(truth["object"]["centroid_mm"])
+    u = np.array([o[0], o[1], 0.0]) / math.hypot(o[0], o[1])
+    return np.asarray(o - d_x_mm * u)
+
+
+def disturb(rig: SimRig, kind: str, rng: np.random.Generator) -> None:
+    """Change the rig in the middle of an approach, without telling the controller."""
+    sign = rng.choice([-1.0, 1.0])
+    if kind == "stand_moved":
+        st = rig.world.head.stand
+        rig.move_stand(x_mm=st.x_mm + sign * 30.0, y_mm=st.y_mm + rng.uniform(-30, 30))
+    elif kind == "stand_height":
+        st = rig.world.head.stand
+        rig.move_stand(base_height_mm=st.base_height_mm + sign * 40.0)
+    elif kind == "baseline":
+        axis = int(rng.integers(0, 2))
+        now = rig.stand.axes_mm()[axis]
+        rig.stand.displace_to(axis, float(np.clip(now + sign * 40.0, 0.0, 315.0)))
+    elif kind == "ptu_bumped":
+        side = "left" if rng.random() < 0.5 else "right"
+        rig.bump_ptu(side, sign * 3.0, rng.choice([-1.0, 1.0]) * 2.0)
+    elif kind == "object_moved":
+        base = rig.world.objects[0].position
+        a = rng.uniform(0, 2 * math.pi)
+        rig.place_object(base[0] + 15 * math.cos(a), base[1] + 15 * math.sin(a), base[2])
+    else:
+        raise ValueError(f"unknown disturbance {kind!r}; expected one of {DISTURBANCES}")
+
+
+async def _ready(sup: Supervisor, timeout: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not sup.snapshot()["ready"]:
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"rig not ready: {sup.snapshot()['devices']}")
+        await asyncio.sleep(0.02)
+
+
+async def run_trial(
+    spec: TrialSpec, method: str, protocol: ProtocolConfig, disturbance: str | None = None
+) -> TrialResult:
+    t0 = time.monotonic()
+    rig = make_rig(spec)
+    cfg = DaemonConfig()
+    cfg.rig.time_scale = 0.0
+    ours = method in ("lsq", "adaptive", "oracle")
+    k_x, k_y, k_z = protocol.gains_ours if ours else protocol.gains
+    cfg.control = ControlConfig(
+        vergence_at_start=True,
+        k_x=k_x,
+        k_y=k_y,
+        k_z=k_z,
+        d_x_mm=protocol.d_x_mm,
+        tolerance_mm=protocol.tolerance_mm,
+        max_repetitions=protocol.max_repetitions,
+    )
+    sup = Supervisor(cfg, rig=rig)
+    ctl = ControlService(sup)
+    ctl.install()
+    curve: list[list[float]] = []
+    at_loop_end: dict[str, Any] = {}
+    rng = np.random.default_rng(spec.seed + 7)
+
+    def scorer(kind: str, data: dict[str, Any]) -> None:
+        if kind == "grasp_repetition":
+            truth = rig.truth()
+            ref = reference_point(truth, protocol.d_x_mm)
+            p = np.array(truth["gripper"]["position_mm"])
+            curve.append(np.abs(ref - p).tolist())
+            at_loop_end["truth"] = truth
+            if disturbance and data["repetition"] == protocol.disturb_at_repetition:
+                disturb(rig, disturbance, rng)
+        elif kind == "grasp_ballistic":
+            at_loop_end["truth"] = rig.truth()
+
+    ctl.subscribe(scorer)
+    try:
+        await sup.start()
+        await _ready(sup)
+        # The operator's set-up: the stand to where this trial wants it (after its
+        # reference run), the heads pointed roughly at the object, the gripper in view.
+        left, right, height = spec.stand_axes_mm
+        stand, arm = sup.devices["stand"], sup.devices["arm"]
+        assert isinstance(stand, StandBase) and isinstance(arm, ArmBase)
+        await stand.move_to(left_mm=left, right_mm=right, height_mm=height)
+        rig.aim_cameras()
+        await arm.move_to(*spec.gripper_start_mm)
+        estimator = OracleEstimator(rig) if method == "oracle" else None
+        record = ctl.start_grasp(None if estimator else method, estimator=estimator)
+        await ctl.wait(record.id)
+    finally:
+        await ctl.close()
+        await sup.close()
+    truth_end = at_loop_end.get("truth")
+    error = error_xyz = None
+    if truth_end is not None:
+        ref = reference_point(truth_end, protocol.d_x_mm)
+        diff = ref - np.array(truth_end["gripper"]["position_mm"])
+        error, error_xyz = float(np.linalg.norm(diff)), diff.tolist()
+    final = rig.truth()["object"]
+    held = bool(final["held"]) and final["base_mm"][2] > spec.object_base_mm[2] + 10.0
+    return TrialResult(
+        index=spec.index,
+        seed=spec.seed,
+        delta_range=spec.delta_range,
+        delta_deg=spec.delta_deg,
+        method=method,
+        disturbance=disturbance,
+        outcome=str(record.outcome),
+        reason=record.reason or "",
+        success=held and record.outcome == Outcome.SUCCEEDED,
+        error_mm=error,
+        error_xyz_mm=error_xyz,
+        repetitions=len(record.repetitions),
+        wall_s=time.monotonic() - t0,
+        curve=curve,
+    )
