@@ -1,0 +1,78 @@
+"""Grasps on demand and the vergence switch."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from server.api.context import Context
+from server.api.errors import not_found
+from server.api.registry import Endpoint, Param
+from server.control.loops import GraspRecord
+from server.daemon.jog import OperatorBusy
+from server.pipeline.estimator import METHODS
+
+GRASP_ID = Param("id", "string", "The grasp's id, as POST grasp returned it.", in_path=True)
+
+
+def summary(record: GraspRecord) -> dict[str, Any]:
+    data = record.as_dict()
+    data["repetitions"] = len(record.repetitions)
+    return data
+
+
+async def start_grasp(ctx: Context, params: dict[str, Any]) -> Any:
+    if ctx.api.operator.homing:
+        raise OperatorBusy("homing is under way")
+    method = params.get("method") or ctx.api.control.config.grasp_method
+    record = ctx.api.control.start_grasp(method)
+    return {"id": record.id, "state": record.state, "method": method}
+
+
+async def get_grasp(ctx: Context, params: dict[str, Any]) -> Any:
+    record = ctx.api.control.grasp(params["id"])
+    if record is None:
+        raise not_found("no_such_grasp", f"no grasp {params['id']!r} (the last 50 are kept)")
+    return record.as_dict()
+
+
+async def list_grasps(ctx: Context, params: dict[str, Any]) -> Any:
+    return {"grasps": [summary(r) for r in ctx.api.control.grasps()]}
+
+
+async def cancel_grasp(ctx: Context, params: dict[str, Any]) -> Any:
+    return {"cancelled": await ctx.api.control.cancel()}
+
+
+async def set_vergence(ctx: Context, params: dict[str, Any]) -> Any:
+    ctx.api.control.set_vergence(params["on"])
+    return {"vergence": params["on"]}
+
+
+ENDPOINTS = [
+    Endpoint(
+        "grasp.start", start_grasp, "POST", "grasp",
+        params=(Param("method", "string", "How the reach is estimated (default: the "
+                      "config's [control] grasp_method).", choices=tuple(METHODS)),),
+        mutates=True, status=202, errors=(409, 503),
+        summary="Start a grasp; poll GET grasp/{id} (or subscribe to 'grasp') for its end.",
+    ),
+    Endpoint(
+        "grasp.get", get_grasp, "GET", "grasp/{id}", params=(GRASP_ID,), errors=(404,),
+        summary="One grasp: state, outcome, and every repetition's estimate and command.",
+    ),
+    Endpoint(
+        "grasp.list", list_grasps, "GET", "grasps",
+        summary="The last 50 grasps, oldest first (repetitions counted, not listed).",
+    ),
+    Endpoint(
+        "grasp.cancel", cancel_grasp, "POST", "grasp/cancel", mutates=True,
+        summary="Cancel the running grasp (cancelled: false if none ran).",
+    ),
+    Endpoint(
+        "vergence.set", set_vergence, "POST", "vergence",
+        params=(Param("on", "boolean", "Keep both cameras fixating the object.",
+                      required=True),),
+        mutates=True, errors=(503,),
+        summary="Switch the vergence loop on or off.",
+    ),
+]  # fmt: skip

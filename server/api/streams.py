@@ -1,0 +1,237 @@
+"""The cameras over HTTP: MJPEG streams and JPEG snapshots, with an optional overlay.
+
+One ``Encoder`` per camera and variant (plain, overlay) encodes each new frame once for all
+its viewers, in a worker thread, and only while someone watches. A viewer that is slow to
+take frames misses the ones in between; it never holds up the encoder or the others.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from collections.abc import AsyncIterator
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from aiohttp import web
+
+from server.api.context import API_STATE
+from server.api.errors import ApiError, unauthorized
+from server.api.overlay import overlay
+from server.api.registry import Param
+from server.daemon.supervisor import Supervisor
+from server.devices.camera.base import CameraBase
+from server.devices.camera.frame import Frame
+from server.devices.errors import DeviceTimeout, NotReady
+
+log = logging.getLogger("graspd.api.streams")
+
+BOUNDARY = "graspdframe"
+CONTENT_TYPE = f"multipart/x-mixed-replace; boundary={BOUNDARY}"
+SIDES = ("left", "right")
+SNAPSHOT_TIMEOUT_S = 2.0
+FRAME_WAIT_S = 1.0
+ERROR_PAUSE_S = 0.5  # after a failed encode, so a broken frame does not spin a core
+OVERLAY = Param("overlay", "boolean", "Draw blobs, the gripper, the object and the centre.")
+
+
+@dataclass(frozen=True)
+class Encoded:
+    seq: int
+    """Counts this encoder's frames from 1."""
+    frame_seq: int
+    """The camera's own frame number."""
+    jpeg: bytes
+    part: bytes
+    """The whole multipart part (boundary, headers, JPEG), built once for every viewer."""
+    wall_time: float
+
+
+def encode(image: np.ndarray, with_overlay: bool, quality: int) -> bytes:
+    img = overlay(image) if with_overlay else image
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise RuntimeError("JPEG encoding failed")
+    return buf.tobytes()
+
+
+def multipart_part(jpeg: bytes) -> bytes:
+    head = f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n\r\n"
+    return head.encode("ascii") + jpeg + b"\r\n"
+
+
+class Encoder:
+    def __init__(
+        self,
+        camera: CameraBase,
+        with_overlay: bool,
+        executor: ThreadPoolExecutor,
+        fps: float,
+        quality: int,
+    ) -> None:
+        self.camera = camera
+        self.with_overlay = with_overlay
+        self._executor = executor
+        self._period = 1.0 / fps
+        self._quality = quality
+        self.latest: Encoded | None = None
+        self._cond = asyncio.Condition()
+        self._viewers = 0
+        self._task: asyncio.Task[None] | None = None
+        self._closed = False
+        self.encoded = 0
+        """Frames encoded in all (for tests: once per frame, not per viewer)."""
+
+    @property
+    def seq(self) -> int:
+        return self.latest.seq if self.latest is not None else 0
+
+    @contextlib.asynccontextmanager
+    async def watching(self) -> AsyncIterator[None]:
+        """Frames are encoded while at least one ``watching`` block is open."""
+        self._viewers += 1
+        if self._task is None or self._task.done():
+            self._task = asyncio.create_task(self._run(), name=f"encoder-{self.camera.name}")
+        try:
+            yield
+        finally:
+            self._viewers -= 1
+            if self._viewers == 0 and self._task is not None:
+                self._task.cancel()
+                self._task = None
+
+    async def next(self, after: int) -> Encoded | None:
+        """The latest frame once its ``seq`` exceeds ``after``; None when closing."""
+        async with self._cond:
+            await self._cond.wait_for(
+                lambda: self._closed or (self.latest is not None and self.latest.seq > after)
+            )
+        return None if self._closed else self.latest
+
+    async def close(self) -> None:
+        self._closed = True
+        async with self._cond:
+            self._cond.notify_all()
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+
+    async def _frame_after(self, last: Frame | None) -> Frame:
+        """The camera's newest frame, once there is one newer than ``last``."""
+        while True:
+            frame = self.camera.latest()
+            if frame is not None and (last is None or frame.seq > last.seq):
+                return frame
+            try:
+                after = last.t_exposure if last is not None else 0.0
+                await self.camera.wait_frame(after=after, timeout=FRAME_WAIT_S)
+            except (NotReady, DeviceTimeout):
+                # Faulted or silent: a faulted camera's frames still show what went wrong.
+                await asyncio.sleep(0.2)
+
+    async def _run(self) -> None:
+        loop = asyncio.get_running_loop()
+        last: Frame | None = None
+        while True:
+            frame = await self._frame_after(last)
+            started = loop.time()
+            try:
+                jpeg = await loop.run_in_executor(
+                    self._executor, encode, frame.image, self.with_overlay, self._quality
+                )
+            except Exception:
+                log.exception("event=encode_failed camera=%s", self.camera.name)
+                await asyncio.sleep(ERROR_PAUSE_S)
+                continue
+            last = frame
+            self.encoded += 1
+            self.latest = Encoded(self.seq + 1, frame.seq, jpeg, multipart_part(jpeg), time.time())
+            async with self._cond:
+                self._cond.notify_all()
+            # No faster than stream_fps, whatever the camera gives.
+            await asyncio.sleep(max(0.0, self._period - (loop.time() - started)))
+
+
+class CameraStreams:
+    def __init__(self, supervisor: Supervisor, fps: float, quality: int) -> None:
+        self._supervisor = supervisor
+        self._fps = fps
+        self._quality = quality
+        # Threads of their own: encoding must not queue the control loops' feature
+        # extraction behind it in the default executor.
+        self._executor = ThreadPoolExecutor(2, thread_name_prefix="api-jpeg")
+        self.encoders: dict[tuple[str, bool], Encoder] = {}
+
+    def encoder(self, side: str, with_overlay: bool) -> Encoder:
+        camera = self._supervisor.devices.get(f"camera_{side}")
+        if not isinstance(camera, CameraBase):
+            raise ApiError(503, "not_ready", f"the rig has no camera_{side}")
+        key = (side, with_overlay)
+        enc = self.encoders.get(key)
+        if enc is None or enc.camera is not camera:
+            enc = Encoder(camera, with_overlay, self._executor, self._fps, self._quality)
+            self.encoders[key] = enc
+        return enc
+
+    async def close(self) -> None:
+        await asyncio.gather(*(e.close() for e in self.encoders.values()))
+        self._executor.shutdown(wait=False, cancel_futures=True)
+
+
+# -- the handlers ---------------------------------------------------------------------------
+
+
+def _encoder(request: web.Request) -> Encoder:
+    api = request.app[API_STATE]
+    authed = api.auth.authenticate(request, ticket=True)  # a wrong or used ticket: 401
+    if api.settings.protect_reads and not authed:
+        raise unauthorized("this daemon needs a token or a ticket for the cameras")
+    unknown = sorted(set(request.query) - {"token", "overlay"})
+    if unknown:
+        raise ApiError(422, "unknown_field", f"unknown parameter(s) {', '.join(unknown)}")
+    with_overlay = bool(OVERLAY.parse(request.query.get("overlay", "0"), text=True))
+    return api.streams.encoder(request.match_info["side"], with_overlay)
+
+
+async def stream_handler(request: web.Request) -> web.StreamResponse:
+    encoder = _encoder(request)
+    response = web.StreamResponse(
+        headers={
+            "Content-Type": CONTENT_TYPE,
+            "Cache-Control": "no-cache, no-store, must-revalidate",
+            "Pragma": "no-cache",
+        }
+    )
+    await response.prepare(request)
+    async with encoder.watching():
+        seq = encoder.seq  # start from the next frame: the latest may be stale
+        while True:
+            encoded = await encoder.next(seq)
+            if encoded is None:
+                break
+            seq = encoded.seq
+            try:
+                await response.write(encoded.part)
+            except (ConnectionError, RuntimeError):
+                break  # the viewer went away
+    return response
+
+
+async def snapshot_handler(request: web.Request) -> web.StreamResponse:
+    encoder = _encoder(request)
+    async with encoder.watching():
+        try:
+            async with asyncio.timeout(SNAPSHOT_TIMEOUT_S):
+                encoded = await encoder.next(encoder.seq)
+        except TimeoutError:
+            encoded = None
+    if encoded is None:
+        raise ApiError(503, "no_frame", f"no frame within {SNAPSHOT_TIMEOUT_S:g} s")
+    return web.Response(
+        body=encoded.jpeg, content_type="image/jpeg", headers={"Cache-Control": "no-store"}
+    )

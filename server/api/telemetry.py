@@ -1,0 +1,266 @@
+"""Websocket telemetry: per-client subscriptions, bounded queues, snapshot then changes.
+
+A client subscribes to topics (``state``, ``grasp``, ``events``; ``state`` optionally cut
+down to some fields). It gets a snapshot of each, then: ``state`` as merge-patch changes at
+its own rate (at most ``telemetry_hz``), and ``grasp`` and ``events`` as they happen. Every
+message goes through the client's bounded queue; a client that lets it fill is dropped,
+never waited for, so one stalled browser cannot hold up the loops or the other clients.
+A message is encoded once, however many clients receive it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+from aiohttp import WSCloseCode
+
+from server.api.errors import dumps, finite, invalid
+from server.api.messages import (
+    GRASP_MESSAGES,
+    DeviceState,
+    Fault,
+    Message,
+    Snapshot,
+    StateUpdate,
+)
+from server.api.settings import ApiSettings
+from server.api.ws_client import Client, StateSubscription
+from server.daemon.control import ControlService
+from server.daemon.supervisor import Supervisor
+from server.devices.events import StateEvent
+
+log = logging.getLogger("graspd.api.telemetry")
+
+SNAPSHOT_EVENTS = 50
+"""Device events the ``events`` snapshot holds."""
+
+
+def merge_patch(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
+    """What turns ``old`` into ``new`` (RFC 7396): changed keys only, removed ones null."""
+    out: dict[str, Any] = {}
+    for key, value in new.items():
+        if key not in old:
+            out[key] = value
+            continue
+        before = old[key]
+        if isinstance(before, dict) and isinstance(value, dict):
+            inner = merge_patch(before, value)
+            if inner:
+                out[key] = inner
+        elif before != value:
+            out[key] = value
+    for key in old:
+        if key not in new:
+            out[key] = None
+    return out
+
+
+def pick(state: dict[str, Any], paths: list[str]) -> dict[str, Any]:
+    """The parts of ``state`` at the dotted ``paths``, nested as in ``state``."""
+    out: dict[str, Any] = {}
+    for path in paths:
+        node: Any = state
+        keys = path.split(".")
+        for key in keys:
+            if not isinstance(node, dict) or key not in node:
+                raise KeyError(path)
+            node = node[key]
+        target = out
+        for key in keys[:-1]:
+            target = target.setdefault(key, {})
+        target[keys[-1]] = node
+    return out
+
+
+class Telemetry:
+    def __init__(
+        self,
+        state: Callable[[], dict[str, Any]],
+        supervisor: Supervisor,
+        control: ControlService,
+        settings: ApiSettings,
+    ) -> None:
+        self._state = state
+        self._supervisor = supervisor
+        self._control = control
+        self.settings = settings
+        self.clients: set[Client] = set()
+        self._unsubscribe: list[Callable[[], None]] = []
+        self._sampler: asyncio.Task[None] | None = None
+        self._wake = asyncio.Event()
+
+    # -- lifecycle -----------------------------------------------------------------------------
+
+    def start(self) -> None:
+        self._unsubscribe = [
+            self._supervisor.bus.subscribe(self._on_device_event),
+            self._control.subscribe(self._on_control_event),
+        ]
+        self._sampler = asyncio.create_task(self._sample(), name="telemetry-sampler")
+
+    async def close(
+        self, code: int = WSCloseCode.GOING_AWAY, reason: str = "shutting down"
+    ) -> None:
+        """Close every client (1001 on shutdown), stop the sampler and the listeners."""
+        for unsubscribe in self._unsubscribe:
+            with contextlib.suppress(ValueError):
+                unsubscribe()
+        self._unsubscribe = []
+        clients = list(self.clients)
+        for client in clients:
+            client.drop(code, reason)
+        await asyncio.gather(*(c.finish() for c in clients), return_exceptions=True)
+        if self._sampler is not None:
+            self._sampler.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._sampler
+
+    def add(self, client: Client) -> None:
+        self.clients.add(client)
+
+    def remove(self, client: Client) -> None:
+        self.clients.discard(client)
+
+    # -- subscriptions -------------------------------------------------------------------------
+
+    def subscribe(
+        self,
+        client: Client,
+        topics: list[str],
+        fields: list[str] | None,
+        rate_hz: float | None,
+    ) -> tuple[dict[str, Any], Callable[[], None]]:
+        """Checks, subscribes; returns the reply and what sends the snapshots after it."""
+        rate = min(rate_hz or self.settings.telemetry_hz, self.settings.telemetry_hz)
+        state = finite(self._state())
+        if fields:
+            for path in fields:
+                try:
+                    pick(state, [path])
+                except KeyError:
+                    raise invalid("invalid_value", f"the state has no field {path!r}") from None
+        client.topics |= set(topics)
+        if "state" in topics:
+            # Not due before its snapshot has gone out (that sets when it is due).
+            client.state = StateSubscription(fields or None, 1.0 / rate, due=math.inf)
+            self._wake.set()
+
+        def snapshots() -> None:
+            for topic in topics:
+                client.send_message(Snapshot(topic, time.time(), self._snapshot(topic, client)))
+
+        reply = {"topics": sorted(client.topics), "rate_hz": rate, "fields": fields or None}
+        return reply, snapshots
+
+    def unsubscribe(self, client: Client, topics: list[str] | None) -> dict[str, Any]:
+        client.topics -= set(topics) if topics else set(client.topics)
+        if "state" not in client.topics:
+            client.state = None
+        return {"topics": sorted(client.topics)}
+
+    def _snapshot(self, topic: str, client: Client) -> Any:
+        if topic == "state":
+            sub = client.state
+            assert sub is not None
+            state = self._view(sub, finite(self._state()))
+            sub.last = state
+            sub.due = time.monotonic() + sub.period_s
+            return state
+        if topic == "grasp":
+            running = self._control.running
+            grasps = self._control.grasps()
+            record = running or (grasps[-1] if grasps else None)
+            return record.as_dict() if record is not None else None
+        events = self._supervisor.events()[-SNAPSHOT_EVENTS:]
+        return [_event_dict(e) for e in events]
+
+    @staticmethod
+    def _view(sub: StateSubscription, state: dict[str, Any]) -> dict[str, Any]:
+        return pick(state, sub.fields) if sub.fields else state
+
+    # -- pushing ----------------------------------------------------------------------------------
+
+    def _fan_out(self, message: Message) -> None:
+        text: str | None = None  # encoded once, only if someone wants it
+        for client in list(self.clients):
+            if message.TOPIC in client.topics:
+                text = text or dumps(message.notification())
+                client.send(text)
+
+    def _on_device_event(self, event: StateEvent) -> None:
+        data = _event_dict(event)
+        self._fan_out(DeviceState.from_data(data))
+        if event.state.value == "faulted":
+            self._fan_out(Fault(event.device, event.fault, event.time))
+
+    def _on_control_event(self, kind: str, data: dict[str, Any]) -> None:
+        cls = GRASP_MESSAGES.get(kind)
+        if cls is None:
+            return
+        running = self._control.running
+        extra: dict[str, Any] = {"time": data.get("time", time.time())}
+        if "id" not in data and running is not None:
+            extra["id"] = running.id
+        if kind == "grasp_outcome":
+            extra["repetitions"] = len(data.get("repetitions") or [])
+        self._fan_out(cls.from_data(data, **extra))
+
+    async def _sample(self) -> None:
+        """State changes at each client's rate; the state is taken once per tick."""
+        loop = asyncio.get_running_loop()
+        tick = 1.0 / self.settings.telemetry_hz
+        next_t = loop.time()
+        while True:
+            subs = [c for c in self.clients if c.state is not None and c.dropped is None]
+            if not subs:
+                self._wake.clear()
+                await self._wake.wait()
+                next_t = loop.time()
+                continue
+            now = time.monotonic()
+            due = [c for c in subs if c.state is not None and now >= c.state.due - tick / 2]
+            if due:
+                try:
+                    state = finite(self._state())
+                except Exception:
+                    log.exception("event=state_failed")
+                    state = None
+                if state is not None:
+                    for client in due:
+                        self._update(client, state, now)
+            next_t += tick
+            delay = next_t - loop.time()
+            if delay < -tick:
+                next_t = loop.time()  # fell behind: carry on at the rate, not in a burst
+            await asyncio.sleep(max(0.0, delay))
+
+    def _update(self, client: Client, state: dict[str, Any], now: float) -> None:
+        sub = client.state
+        assert sub is not None
+        sub.due = max(sub.due + sub.period_s, now)
+        try:
+            view = self._view(sub, state)
+        except KeyError:
+            return  # a subscribed field went away (a device removed): nothing to say
+        changes = merge_patch(sub.last, view)
+        changes.pop("time", None)  # the message carries its own
+        sub.last = view
+        if changes:
+            sub.seq += 1
+            client.send_message(StateUpdate(state.get("time", time.time()), sub.seq, changes))
+
+
+def _event_dict(event: StateEvent) -> dict[str, Any]:
+    return {
+        "device": event.device,
+        "state": event.state.value,
+        "previous": event.previous.value,
+        "fault": event.fault,
+        "time": event.time,
+    }
