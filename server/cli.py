@@ -13,7 +13,7 @@ import logging
 import signal
 import sys
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from server.daemon.config import DaemonConfig
@@ -71,6 +71,13 @@ def _add_serve(sub: Subparsers[argparse.ArgumentParser], common: argparse.Argume
     p.add_argument("--host", help="address to bind (default 127.0.0.1, or the config's)")
     p.add_argument("--port", type=int, help="port to bind (default 8080, or the config's)")
     p.add_argument("--token", help="require this bearer token on API requests")
+    p.add_argument(
+        "--viz-port", type=int, metavar="PORT", help="viser 3-D view port; 0: off (default 8081)"
+    )
+    p.add_argument("--record", metavar="DIR", help="record every grasp to an MCAP file in DIR")
+    p.add_argument(
+        "--record-all", action="store_true", help="with --record: everything, in one file"
+    )
     p.set_defaults(func=_serve)
 
 
@@ -91,6 +98,12 @@ def _serve(args: argparse.Namespace) -> int:
         server.host = args.host
     if args.port is not None:
         server.port = args.port
+    if args.viz_port is not None:
+        config.viz.port = args.viz_port
+    if args.record is not None:
+        config.recording.directory = args.record
+    if args.record_all:
+        config.recording.mode = "all"
     # The token: --token, else GRASPD_TOKEN, else the config's; an empty one is none.
     server.token = args.token or os.environ.get("GRASPD_TOKEN") or server.token or None
     try:
@@ -132,8 +145,28 @@ async def _run_daemon(config: DaemonConfig) -> int:
     control = ControlService(supervisor)
     control.install()
     runner: web.AppRunner | None = None
+    components: list[Any] = []  # started after the rig, closed before it
     try:
         await supervisor.start()
+        if config.viz.port:
+            from server.viz import VizService
+
+            viz = VizService(supervisor, control, config.viz.host, config.viz.port)
+            await viz.start()
+            components.append(viz)
+        if config.recording.directory:
+            from server.recording import Recorder
+
+            recorder = Recorder(
+                supervisor,
+                control,
+                config.recording.directory,
+                config.recording.mode,
+                frame_rate_hz=config.recording.frame_rate_hz,
+                jpeg_quality=config.recording.jpeg_quality,
+            )
+            await recorder.start()
+            components.append(recorder)
         runner = web.AppRunner(
             make_app(supervisor, control=control),
             handle_signals=False,
@@ -159,5 +192,9 @@ async def _run_daemon(config: DaemonConfig) -> int:
         if runner is not None:
             with contextlib.suppress(Exception):
                 await runner.cleanup()
+        # After control.close(): a grasp it cancelled has emitted its outcome to them.
+        for component in reversed(components):
+            with contextlib.suppress(Exception):
+                await component.close()
         await supervisor.close()
     return 0

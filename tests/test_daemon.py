@@ -230,10 +230,11 @@ async def test_the_state_endpoint_serves_the_snapshot(supervised, aiohttp_client
 async def test_a_token_guards_the_api(supervised, aiohttp_client):
     sup, _ = supervised
     client = await aiohttp_client(make_app(sup, token="s3cret"))
-    assert (await client.get("/api/v1/state")).status == 401
+    assert (await client.get("/api/v1/state")).status == 200  # reads stay open
+    assert (await client.post("/api/v1/grasp/cancel")).status == 401
     bad = await client.get("/api/v1/state", headers={"Authorization": "Bearer nope"})
     assert bad.status == 401
-    good = await client.get("/api/v1/state", headers={"Authorization": "Bearer s3cret"})
+    good = await client.post("/api/v1/grasp/cancel", headers={"Authorization": "Bearer s3cret"})
     assert good.status == 200
 
 

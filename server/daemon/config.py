@@ -56,7 +56,14 @@ class ServerConfig:
     """Loopback by default: the API moves a robot, so exposing it is a deliberate choice."""
     port: int = 8080
     token: str | None = None
-    """When set, API requests must carry ``Authorization: Bearer <token>``."""
+    """Mutating API requests must carry ``Authorization: Bearer <token>``. Unset: taken from
+    ``--token`` or ``GRASPD_TOKEN``, else generated and printed at start."""
+    protect_reads: bool = False
+    """Require the token on read routes (state, events, streams) too."""
+    cors_origins: list[str] = field(default_factory=list)
+    """Origins allowed cross-origin access to the API; empty: CORS off."""
+    telemetry_hz: float = 20.0
+    """Default websocket telemetry rate (a client may ask for less)."""
 
 
 @dataclass
@@ -118,12 +125,33 @@ class ControlConfig:
 
 
 @dataclass
+class VizConfig:
+    host: str = "127.0.0.1"
+    """The 3-D view's address: loopback by default (the view has no token)."""
+    port: int = 8081
+    """0: no 3-D view."""
+
+
+@dataclass
+class RecordingConfig:
+    directory: str | None = None
+    """Record to MCAP files (Foxglove opens them) in this folder; unset: no recording."""
+    mode: Literal["grasps", "all"] = "grasps"
+    """One file per grasp, or everything in one file."""
+    frame_rate_hz: float = 5.0
+    """Camera frames recorded per second and camera."""
+    jpeg_quality: int = 80
+
+
+@dataclass
 class DaemonConfig:
     server: ServerConfig = field(default_factory=ServerConfig)
     rig: RigConfig = field(default_factory=RigConfig)
     devices: DevicesConfig = field(default_factory=DevicesConfig)
     cameras: CamerasConfig = field(default_factory=CamerasConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
+    viz: VizConfig = field(default_factory=VizConfig)
+    recording: RecordingConfig = field(default_factory=RecordingConfig)
     path: str | None = field(default=None, compare=False)
     """The file it was loaded from (None: built-in defaults); not a key of the file."""
 

@@ -184,8 +184,10 @@ class Supervisor:
             snap = device.snapshot()
             snap["last_fault"] = self._last_fault.get(name)
             devices[name] = snap
+        # Ready to be commanded: a unit that is moving (vergence keeps the heads busy) is.
         ready = bool(self.devices) and all(
-            d.state == DeviceState.READY for d in self.devices.values()
+            d.state in (DeviceState.READY, DeviceState.MOVING) and d.fault is None
+            for d in self.devices.values()
         )
         return {
             "time": time.time(),

@@ -104,7 +104,8 @@ class SerialLine:
         assert self._reader is not None
         while True:
             try:
-                data = await asyncio.wait_for(self._reader.read(4096), 0.02)
+                async with asyncio.timeout(0.02):
+                    data = await self._reader.read(4096)
             except (TimeoutError, OSError, serial.SerialException):
                 break
             if not data:
@@ -137,7 +138,10 @@ class SerialLine:
             assert self._reader is not None
             t = self.config.timeout_s if timeout is None else timeout
             try:
-                return await asyncio.wait_for(read(self._reader), t)
+                # asyncio.timeout, not wait_for: on 3.11 wait_for can swallow a cancel that
+                # lands as the read completes, and a cancelled grasp would carry on.
+                async with asyncio.timeout(t):
+                    return await read(self._reader)
             except TimeoutError as e:
                 self._dirty = True
                 raise DeviceTimeout(f"no reply to {payload!r} within {t:.1f} s") from e

@@ -127,7 +127,7 @@ class CameraBase(Device):
                 )
             event = self._frame_event
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(event.wait(), remaining)
+                await _wait(event, remaining)
 
     def _push(self, session: int, grab: Grab, t_exposure: float) -> None:
         """Take a frame from a producer; runs on the event loop."""
@@ -180,7 +180,7 @@ class CameraBase(Device):
                 raise DeviceTimeout(f"no frames from {self.config.source} within {timeout:.1f} s")
             event = self._frame_event
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(event.wait(), remaining)
+                await _wait(event, remaining)
 
     async def _disconnect(self) -> None:
         self._session += 1  # whatever the old producer still sends is dropped
@@ -223,3 +223,9 @@ class CameraBase(Device):
             "height": None if frame is None else frame.height,
         }
         return snap
+
+
+async def _wait(event: asyncio.Event, timeout: float) -> None:
+    # asyncio.timeout rather than wait_for, which on 3.11 can lose a cancel (see serial_line).
+    async with asyncio.timeout(timeout):
+        await event.wait()
