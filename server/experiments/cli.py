@@ -86,12 +86,11 @@ def main_experiment(args: argparse.Namespace) -> int:
     def progress(_: object) -> None:
         nonlocal done
         done += 1
-        if sys.stderr.isatty() or done % 25 == 0 or done == len(jobs):
+        if done % 50 == 0 or done == len(jobs):
             rate = done / max(time.monotonic() - t0, 1e-9)
-            print(f"\r{done}/{len(jobs)} trials, {rate:.1f}/s", end="", file=sys.stderr)
+            print(f"{done}/{len(jobs)} trials, {rate:.1f}/s", file=sys.stderr, flush=True)
 
     results = run_jobs(jobs, args.workers, progress)
-    print(file=sys.stderr)
     wall = time.monotonic() - t0
     summary = summarise(results)
     title = "Table 1" if args.experiment == "table1" else "Disturbance runs"

@@ -6,7 +6,7 @@ import asyncio
 import logging
 import os
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 from server.experiments.scenario import ProtocolConfig, TrialSpec
@@ -46,20 +46,22 @@ def run_jobs(
     jobs: Iterable[Job],
     workers: int = 1,
     progress: Callable[[TrialResult], None] | None = None,
+    chunk: int = 10,
 ) -> list[TrialResult]:
     """Every job's result, in the jobs' order."""
     jobs = list(jobs)
     if workers <= 1:
         _quiet()
         return asyncio.run(_run_all(jobs, progress))
-    # Interleaved chunks keep the workers' loads alike (δ ranges differ in cost).
-    n = max(1, min(workers, len(jobs)))
-    chunks = [jobs[i::n] for i in range(n)]
+    # Small chunks keep the workers busy to the end and let progress be reported.
+    starts = list(range(0, len(jobs), chunk))
     results: list[TrialResult | None] = [None] * len(jobs)
-    with ProcessPoolExecutor(max_workers=n) as pool:
-        for i, chunk_result in enumerate(pool.map(_run_chunk, chunks)):
-            for k, r in enumerate(chunk_result):
-                results[i + k * n] = r
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(_run_chunk, jobs[i : i + chunk]): i for i in starts}
+        for fut in as_completed(futures):
+            i = futures[fut]
+            for k, r in enumerate(fut.result()):
+                results[i + k] = r
                 if progress is not None:
                     progress(r)
     return [r for r in results if r is not None]

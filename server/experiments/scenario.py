@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from server.devices.arm.kinematics import ArmGeometry, in_workspace
 from server.sim.camera_model import Intrinsics
 from server.sim.head import HeadParams, Mounting, StandPlacement
 from server.sim.scene import SceneObject
@@ -147,13 +148,17 @@ def sample_trial(index: int, seed: int, delta_range: Span, r: Ranges) -> TrialSp
     head = HeadParams(stand, mounting(), mounting(), intrinsics(), intrinsics())
     zero = tuple(math.radians(_pm(rng, r.ptu_zero_deg)) for _ in range(4))
     u = np.array(obj[:2]) / np.hypot(*obj[:2])
-    radial = _u(rng, r.start_radial_mm)
-    lateral = _pm(rng, r.start_lateral_mm)
-    start = (
-        obj[0] - radial * u[0] - lateral * u[1],
-        obj[1] - radial * u[1] + lateral * u[0],
-        obj[2] + 5.0 + _u(rng, r.start_height_mm),
-    )
+    geom = ArmGeometry()
+    for _ in range(100):  # a start pose the arm can take (the operator would not pick another)
+        radial = _u(rng, r.start_radial_mm)
+        lateral = _pm(rng, r.start_lateral_mm)
+        start = (
+            obj[0] - radial * u[0] - lateral * u[1],
+            obj[1] - radial * u[1] + lateral * u[0],
+            obj[2] + 5.0 + _u(rng, r.start_height_mm),
+        )
+        if in_workspace(geom, (*start, 0.0, 0.0))[0]:
+            break
     return TrialSpec(
         index=index,
         seed=seed,

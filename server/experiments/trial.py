@@ -107,7 +107,35 @@ async def _ready(sup: Supervisor, timeout: float = 30.0) -> None:
 async def run_trial(
     spec: TrialSpec, method: str, protocol: ProtocolConfig, disturbance: str | None = None
 ) -> TrialResult:
+    """One trial; a set-up that breaks is an ``error`` result, not the end of the run."""
     t0 = time.monotonic()
+    try:
+        return await _run_trial(spec, method, protocol, disturbance, t0)
+    except Exception as e:
+        return TrialResult(
+            index=spec.index,
+            seed=spec.seed,
+            delta_range=spec.delta_range,
+            delta_deg=spec.delta_deg,
+            method=method,
+            disturbance=disturbance,
+            outcome="error",
+            reason=f"{type(e).__name__}: {e}",
+            success=False,
+            error_mm=None,
+            error_xyz_mm=None,
+            repetitions=0,
+            wall_s=time.monotonic() - t0,
+        )
+
+
+async def _run_trial(
+    spec: TrialSpec,
+    method: str,
+    protocol: ProtocolConfig,
+    disturbance: str | None,
+    t0: float,
+) -> TrialResult:
     rig = make_rig(spec)
     cfg = DaemonConfig()
     cfg.rig.time_scale = 0.0
