@@ -45,6 +45,9 @@ def build_parser() -> argparse.ArgumentParser:
     from server.experiments.cli import add_experiment_parser
 
     add_experiment_parser(sub, [common])
+    from server.bench.cli import add_bench_parser
+
+    add_bench_parser(sub, [common])
     return parser
 
 

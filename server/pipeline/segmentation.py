@@ -78,14 +78,22 @@ def segment(img: np.ndarray, p: SegmentationParams | None = None) -> Segmentatio
     """Connected bright components with their moments."""
     p = p or SegmentationParams()
     mask, bg = binarise(img, p)
-    contrast_img = cv2.subtract(img.astype(np.float32), bg.astype(np.float32))
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    contrast_img = cv2.subtract(img, bg, dtype=cv2.CV_32F)
+    # Labels alone, and boxes from the components' outer contours: the statistics pass of
+    # connectedComponentsWithStats walks every pixel, background included, and was half of
+    # the whole per-image cost (graspd bench).
+    _, labels = cv2.connectedComponents(mask, connectivity=8)
+    contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
     out: list[Blob] = []
-    for i in range(1, n):
-        x, y, w, h, area = (int(v) for v in stats[i])
+    for k, contour in enumerate(contours):
+        if hierarchy[0][k][3] != -1:
+            continue  # a hole's boundary, not a component's
+        x, y, w, h = cv2.boundingRect(contour)
+        i = int(labels[contour[0, 0, 1], contour[0, 0, 0]])
+        roi_lab = labels[y : y + h, x : x + w] == i
+        area = int(np.count_nonzero(roi_lab))
         if area < p.min_area:
             continue
-        roi_lab = labels[y : y + h, x : x + w] == i
         # Contrast over the background, saturated: the interior weighs evenly whatever the
         # light, while anti-aliased edge pixels keep the centroid sub-pixel.
         weight = np.clip(contrast_img[y : y + h, x : x + w], 0, 2 * p.contrast) * roi_lab
