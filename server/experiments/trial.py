@@ -142,7 +142,9 @@ async def _run_trial(
     ours = method in ("lsq", "adaptive", "oracle")
     k_x, k_y, k_z = protocol.gains_ours if ours else protocol.gains
     cfg.control = ControlConfig(
-        vergence_at_start=True,
+        # Off while the operator sets the rig up (the stand moves, the heads are re-aimed by
+        # hand): a loop verging then learns from motion it did not make. The grasp verges.
+        vergence_at_start=False,
         k_x=k_x,
         k_y=k_y,
         k_z=k_z,
