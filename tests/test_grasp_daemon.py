@@ -12,6 +12,7 @@ from server.daemon.config import DaemonConfig
 from server.daemon.control import ControlService, GraspBusy
 from server.daemon.supervisor import Supervisor
 from server.devices.errors import NotReady
+from server.pipeline.features import extract
 
 
 async def _ready(sup: Supervisor, timeout: float = 30.0) -> None:
@@ -87,3 +88,16 @@ async def test_lost_target_when_the_object_is_gone(daemon) -> None:
     record = ctl.start_grasp()
     await asyncio.wait_for(ctl.wait(record.id), 60)
     assert record.outcome == Outcome.LOST_TARGET
+
+
+async def test_the_gripper_is_searched_for_when_out_of_view(daemon) -> None:
+    sup, ctl = daemon
+    assert sup.rig is not None
+    # Park the gripper high and to the side, out of both views.
+    await sup.devices["arm"].move_to(150.0, 200.0, 300.0)
+    seen = [extract(sup.rig.render(side)[0]).gripper for side in ("left", "right")]
+    assert None in seen  # not seen in both images: the grasp must look for it
+    record = ctl.start_grasp()
+    await asyncio.wait_for(ctl.wait(record.id), 60)
+    assert record.outcome == Outcome.SUCCEEDED, record.reason
+    assert sup.rig.truth()["object"]["held"]
