@@ -27,6 +27,7 @@ from server.api.openapi import document
 from server.api.registry import Registry
 from server.api.rest import API, add_routes, cors, errors_middleware
 from server.api.settings import ApiSettings
+from server.api.static import dashboard
 from server.api.streams import CameraStreams, snapshot_handler, stream_handler
 from server.api.telemetry import Telemetry
 from server.api.websocket import JSONRPC, ws_handler
@@ -81,7 +82,7 @@ def make_app(
         streams=CameraStreams(supervisor, settings.stream_fps, settings.jpeg_quality),
     )
 
-    middlewares = [errors_middleware]
+    middlewares = [errors_middleware, dashboard()]  # dashboard: web/ at / and /static/
     if settings.cors_origins:
         preflight, on_prepare = cors(settings.cors_origins)
         middlewares.insert(0, preflight)
