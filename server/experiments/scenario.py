@@ -77,8 +77,10 @@ class ProtocolConfig:
     """The same for lsq, adaptive and the oracle, whose estimates are accurate to a few per
     cent: a near-deadbeat gain is stable for them and saves repetitions."""
     max_repetitions: int = 30
-    disturb_at_repetition: int = 2
-    """Disturbance runs: applied right after this repetition's look."""
+    disturb_at_repetition: int = 1
+    """Disturbance runs: applied as this repetition's move goes out, so the next look sees
+    the changed rig (1: after the first look; our methods need about 3.5 repetitions, so
+    later ones would often fall in the blind ballistic grasp instead of the approach)."""
 
 
 @dataclass(frozen=True)

@@ -166,7 +166,10 @@ async def _run_trial(
             p = np.array(truth["gripper"]["position_mm"])
             curve.append(np.abs(ref - p).tolist())
             at_loop_end["truth"] = truth
-            if disturbance and data["repetition"] == protocol.disturb_at_repetition:
+            # In the middle of the approach: never once the loop has stopped (the grasp that
+            # follows is blind by design, as in the paper).
+            mid = data["repetition"] == protocol.disturb_at_repetition and not data["reached"]
+            if disturbance and mid:
                 disturb(rig, disturbance, rng)
         elif kind == "grasp_ballistic":
             at_loop_end["truth"] = rig.truth()
