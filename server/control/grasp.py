@@ -50,8 +50,11 @@ class GraspParams:
     grasp_margin_mm: float = 8.0
     """Opening beyond the object's estimated size before closing."""
     lift_mm: float = 50.0
-    z_min_mm: float = 20.0
-    """Lowest P the arm's workspace admits (table clearance)."""
+    z_min_mm: float = 23.0
+    """Lowest P the approach and the grasp ask for: 3 mm above the arm's workspace floor
+    (20 mm, the table clearance). The unit refuses a target on the floor itself more often
+    than not (ER 2, a latched fault): it checks the pose its encoder counts make, up to about
+    2.5 mm off the one commanded (docs/reliability.md)."""
     grasp_height_mm: float = 6.0
     """P this far above the object point at the grasp: the stripes then clear a small
     object's top while the jaws (``jaw_depth_mm`` deep) straddle it."""

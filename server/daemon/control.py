@@ -24,6 +24,7 @@ from server.control.loops import (
 )
 from server.daemon.config import ControlConfig
 from server.daemon.supervisor import Supervisor
+from server.daemon.watchdog import Watchdog
 from server.devices.arm.base import ArmBase
 from server.devices.camera.base import CameraBase
 from server.devices.errors import NotReady
@@ -54,12 +55,16 @@ class ControlService:
         self._loop: GraspLoop | None = None
         self._listeners: list[Listener] = []
         self._unsubscribe: Callable[[], None] | None = None
+        self._fault_hold = False
+        """Vergence is held while a device is faulted: the supervisor's halt-all must last."""
+        self.watchdog = Watchdog(supervisor, self._watched)
 
     # -- lifecycle ---------------------------------------------------------------------------
 
     def install(self) -> None:
         """Register the vergence loop with the supervisor (before it starts)."""
         self.supervisor.add_task("vergence", self._run_vergence)
+        self.supervisor.add_task("watchdog", self.watchdog.run)
         self._unsubscribe = self.supervisor.bus.subscribe(self._on_event)
 
     async def close(self) -> None:
@@ -93,7 +98,14 @@ class ControlService:
             and isinstance(cr, CameraBase)
         ):
             raise NotReady("the rig lacks an arm, two pan-tilt units or two cameras")
-        return RigHandles(arm, {"left": pl, "right": pr}, {"left": cl, "right": cr})
+        cameras = self.watchdog.cameras({"left": cl, "right": cr})  # they beat on each look
+        return RigHandles(arm, {"left": pl, "right": pr}, cameras)
+
+    def _watched(self) -> str | None:
+        """The loop that moves devices now, for the watchdog."""
+        if self.running is not None:
+            return "grasp"
+        return "vergence" if self._vergence is not None and self._vergence.enabled else None
 
     @property
     def vergence(self) -> VergenceLoop:
@@ -199,3 +211,13 @@ class ControlService:
     def _on_event(self, event: StateEvent) -> None:
         if event.state == DeviceState.FAULTED and self.running is not None:
             self._cancel(f"{event.device} faulted: {event.fault}")
+        # A fault halts every device; vergence must not start the heads again until every
+        # fault is reset (an e-stop holds it already, through the operator).
+        faulted = any(d.fault is not None for d in self.supervisor.devices.values())
+        if faulted and not self._fault_hold and not self.supervisor.estopped:
+            with contextlib.suppress(NotReady):
+                self.vergence.hold()
+                self._fault_hold = True
+        elif not faulted and self._fault_hold:
+            self._fault_hold = False
+            self.vergence.release()

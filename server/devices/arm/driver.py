@@ -282,4 +282,6 @@ class MovemasterArm(ArmBase):
         if _WHERE.match(text) is None:
             raise ProtocolError(f"{self.name}: garbled reply to WH: {reply!r}")
         x, y, z, p, r = (float(f) for f in text.split(","))
+        if not all(math.isfinite(v) for v in (x, y, z, p, r)):  # 400 digits make an inf
+            raise ProtocolError(f"{self.name}: WH reply out of range: {reply!r}")
         self._pose = (x, y, z, p, r)

@@ -206,6 +206,12 @@ class CameraBase(Device):
         super().latch(message)
         self._wake()  # a waiter in wait_frame must learn of the fault now, not at its timeout
 
+    async def reset(self) -> None:
+        # A problem still pending from a frame before the reset is stale (it would latch the
+        # camera again at the next poll); one that persists shows in the very next frame.
+        self._problem = None
+        await super().reset()
+
     def position(self) -> dict[str, Any]:
         return {}
 

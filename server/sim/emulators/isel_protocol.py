@@ -50,6 +50,7 @@ MAX_SPEED = 10000
 """Step rates the controller accepts, steps/s (outside: ``D``)."""
 
 _NUMBER = re.compile(r"[+-]?\d+")
+_DIGITS = "0123456789"
 
 
 class IselError(Exception):
@@ -88,13 +89,14 @@ _COUNTS: dict[str, tuple[int, ...]] = {
 def parse(raw: bytes) -> Command | None:
     """One command line (delimiter included or not); None if addressed to another device."""
     line = raw.decode("latin-1").strip("\r\n")
-    if len(line) < 3 or line[0] != "@" or not line[1].isdigit():
+    # ASCII digits only: str.isdigit() takes "²" too, which int() refuses.
+    if len(line) < 3 or line[0] != "@" or line[1] not in _DIGITS:
         raise IselError(ErrorCode.SYNTAX)
     if line[1] != "0":
         return None
     rest = line[2:]
-    if rest[0].isdigit():
-        if not rest.isdigit():
+    if rest[0] in _DIGITS:
+        if not all(c in _DIGITS for c in rest):
             raise IselError(ErrorCode.NUMBER)
         return Command("init", (int(rest),))
     letter, body = rest[0], rest[1:].strip()
