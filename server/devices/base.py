@@ -163,6 +163,8 @@ class Device(ABC):
                 # Lost now, not at the next quiet poll: a reset must re-home.
                 await self._drop()
             # Callers several devices away (a grasp's outcome) need to know which one.
+            if str(e).startswith(f"{self.name}:"):
+                raise
             raise type(e)(f"{self.name}: {e}") from e
         finally:
             if self.state == DeviceState.MOVING:
