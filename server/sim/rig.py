@@ -63,7 +63,6 @@ class SimRig:
         self.camera_faults = {side: FaultSwitch(CAMERA_MODES) for side in CAMERAS}
         self._last: dict[str, np.ndarray] = {}
         self._aim_error = math.radians(aim_error_deg)
-        self._stand_axes = stand_axes_mm
         self.ports: dict[str, str] = {}
 
     @property
