@@ -36,6 +36,8 @@ from server.daemon.supervisor import Supervisor
 from server.devices.events import StateEvent
 
 log = logging.getLogger("graspd.api.telemetry")
+YIELD_EVERY = 5
+"""Client updates between yields to the event loop in one telemetry tick."""
 
 SNAPSHOT_EVENTS = 50
 """Device events the ``events`` snapshot holds."""
@@ -232,8 +234,12 @@ class Telemetry:
                     log.exception("event=state_failed")
                     state = None
                 if state is not None:
-                    for client in due:
+                    for k, client in enumerate(due, 1):
                         self._update(client, state, now)
+                        if k % YIELD_EVERY == 0:
+                            # Fifty clients' patches are a few ms of work: let the control
+                            # loops run between them rather than wait for all of it.
+                            await asyncio.sleep(0)
             next_t += tick
             delay = next_t - loop.time()
             if delay < -tick:
