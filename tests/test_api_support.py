@@ -21,10 +21,10 @@ from typing import Any
 import pytest
 from aiohttp import ClientWebSocketResponse, WSMsgType
 from aiohttp.test_utils import TestClient
+from rig_support import embedded_daemon, fast_config
 
 from server.api.app import make_app, registry
 from server.api.settings import ApiSettings
-from server.daemon.config import DaemonConfig
 from server.daemon.control import ControlService
 from server.daemon.supervisor import Supervisor
 
@@ -48,19 +48,10 @@ async def ready(sup: Supervisor, timeout: float = 30.0) -> None:
 
 @pytest.fixture(name="rig")
 async def rig_fixture():
-    cfg = DaemonConfig()
-    cfg.rig.time_scale = 0.0  # device motion instantaneous: the code's own pace
+    cfg = fast_config()
     cfg.devices.arm = dataclasses.replace(cfg.devices.arm, move_timeout_s=3.0)
-    sup = Supervisor(cfg)
-    ctl = ControlService(sup)
-    ctl.install()
-    await sup.start()
-    try:
-        await ready(sup)
-        yield sup, ctl
-    finally:
-        await ctl.close()
-        await sup.close()
+    async with embedded_daemon(cfg) as rig:
+        yield rig
 
 
 def settings(**kw: Any) -> ApiSettings:

@@ -6,39 +6,21 @@ import asyncio
 import dataclasses
 
 import pytest
+from rig_support import embedded_daemon, fast_config, wait_ready
 
 from server.control.grasp import Outcome
-from server.daemon.config import DaemonConfig
-from server.daemon.control import ControlService, GraspBusy
-from server.daemon.supervisor import Supervisor
+from server.daemon.control import GraspBusy
 from server.devices.errors import NotReady
 from server.pipeline.features import extract
 
 
-async def _ready(sup: Supervisor, timeout: float = 30.0) -> None:
-    for _ in range(int(timeout / 0.05)):
-        if sup.snapshot()["ready"]:
-            return
-        await asyncio.sleep(0.05)
-    raise AssertionError(f"rig not ready: {sup.snapshot()['devices']}")
-
-
 @pytest.fixture
 async def daemon():
-    cfg = DaemonConfig()
-    cfg.rig.time_scale = 0.0  # device motion instantaneous: the code's own pace
+    cfg = fast_config()
     # A dead arm is found out in seconds, not the default 30.
     cfg.devices.arm = dataclasses.replace(cfg.devices.arm, move_timeout_s=3.0)
-    sup = Supervisor(cfg)
-    ctl = ControlService(sup)
-    ctl.install()
-    await sup.start()
-    try:
-        await _ready(sup)
-        yield sup, ctl
-    finally:
-        await ctl.close()
-        await sup.close()
+    async with embedded_daemon(cfg) as rig:
+        yield rig
 
 
 @pytest.mark.parametrize("method", ["adaptive", "paper"])
@@ -64,7 +46,7 @@ async def test_grasp_refused_while_estopped(daemon) -> None:
     with pytest.raises(NotReady):
         ctl.start_grasp()
     await sup.reset()
-    await _ready(sup)
+    await wait_ready(sup)
     record = ctl.start_grasp()
     await asyncio.wait_for(ctl.wait(record.id), 60)
     assert record.outcome == Outcome.SUCCEEDED, record.reason

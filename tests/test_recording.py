@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from rig_support import embedded_daemon
 
 from server.daemon.config import DaemonConfig
 from server.daemon.control import ControlService
@@ -32,28 +33,10 @@ TOPICS = {
 }
 
 
-async def _until(check: Callable[[], bool], timeout: float = 5.0) -> None:
-    for _ in range(int(timeout / 0.02)):
-        if check():
-            return
-        await asyncio.sleep(0.02)
-    raise AssertionError("condition not met in time")
-
-
 @pytest.fixture
 async def daemon():
-    cfg = DaemonConfig()
-    cfg.rig.time_scale = 0.0
-    sup = Supervisor(cfg)
-    ctl = ControlService(sup)
-    ctl.install()
-    await sup.start()
-    try:
-        await _until(lambda: sup.snapshot()["ready"], 30.0)
-        yield sup, ctl
-    finally:
-        await ctl.close()
-        await sup.close()
+    async with embedded_daemon() as rig:
+        yield rig
 
 
 async def _grasp(ctl: ControlService):

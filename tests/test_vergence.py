@@ -2,36 +2,22 @@
 
 from __future__ import annotations
 
-import asyncio
 import math
 import time
 
 import pytest
+from rig_support import embedded_daemon, fast_config
 
 from server.control.loops import look
-from server.daemon.config import DaemonConfig
 from server.daemon.control import ControlService
-from server.daemon.supervisor import Supervisor
 
 
 @pytest.fixture
 async def rig():
-    cfg = DaemonConfig()
-    cfg.rig.time_scale = 0.0
+    cfg = fast_config()
     cfg.control.vergence_at_start = False  # the test steps it by hand
-    sup = Supervisor(cfg)
-    ctl = ControlService(sup)
-    ctl.install()
-    await sup.start()
-    for _ in range(600):
-        if sup.snapshot()["ready"]:
-            break
-        await asyncio.sleep(0.05)
-    try:
-        yield sup, ctl
-    finally:
-        await ctl.close()
-        await sup.close()
+    async with embedded_daemon(cfg) as daemon:
+        yield daemon
 
 
 async def _moves_to_settle(ctl: ControlService, max_moves: int = 8) -> int:

@@ -11,9 +11,9 @@ from typing import Any
 import aiohttp
 import numpy as np
 import pytest
+from rig_support import embedded_daemon
 
 from server.daemon.config import DaemonConfig
-from server.daemon.control import ControlService
 from server.daemon.supervisor import Supervisor
 from server.viz import VizService
 from server.viz.layers import truth_layer
@@ -30,18 +30,8 @@ async def _until(check: Callable[[], bool], timeout: float = 5.0) -> None:
 
 @pytest.fixture
 async def daemon():
-    cfg = DaemonConfig()
-    cfg.rig.time_scale = 0.0
-    sup = Supervisor(cfg)
-    ctl = ControlService(sup)
-    ctl.install()
-    await sup.start()
-    try:
-        await _until(lambda: sup.snapshot()["ready"], 30.0)
-        yield sup, ctl
-    finally:
-        await ctl.close()
-        await sup.close()
+    async with embedded_daemon() as rig:
+        yield rig
 
 
 @pytest.fixture
