@@ -24,6 +24,22 @@ SCALE = 1 << SHIFT
 SS = 2  # supersampling factor
 
 
+# The renderer runs in the daemon's process on the embedded rig, 50 frames a second: its
+# Python-level numpy calls hold the GIL the event loop needs. Hence slicing for np.roll and
+# the cross product written out (np.roll and np.cross are general and slow on tiny arrays);
+# the arithmetic, and so every frame, is unchanged.
+
+
+def _next(a: np.ndarray) -> np.ndarray:
+    """np.roll(a, -1, axis=0)."""
+    return np.concatenate((a[1:], a[:1]))
+
+
+def _prev(a: np.ndarray) -> np.ndarray:
+    """np.roll(a, 1, axis=0)."""
+    return np.concatenate((a[-1:], a[:-1]))
+
+
 def shrink(poly: np.ndarray, d: float = 0.5) -> np.ndarray:
     """Offset a convex polygon's edges inward by ``d`` pixels.
 
@@ -33,13 +49,12 @@ def shrink(poly: np.ndarray, d: float = 0.5) -> np.ndarray:
     """
     if len(poly) < 3:
         return poly
-    area2 = float(
-        np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1])
-    )
-    e = np.roll(poly, -1, axis=0) - poly
+    nxt = _next(poly)
+    area2 = float(np.sum(poly[:, 0] * nxt[:, 1] - nxt[:, 0] * poly[:, 1]))
+    e = nxt - poly
     n = np.stack([-e[:, 1], e[:, 0]], axis=1) * (1.0 if area2 > 0 else -1.0)
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
-    n_prev = np.roll(n, 1, axis=0)  # the edge ending at each vertex
+    n /= np.maximum(np.sqrt(np.add.reduce(n * n, axis=1, keepdims=True)), 1e-9)
+    n_prev = _prev(n)  # the edge ending at each vertex
     miter = (n + n_prev) / np.maximum(1.0 + np.sum(n * n_prev, axis=1, keepdims=True), 0.2)
     return np.asarray(poly + d * miter)
 
@@ -58,7 +73,7 @@ class ImagingParams:
 def _subdivide(poly: np.ndarray, n: int) -> np.ndarray:
     if n <= 1:
         return poly
-    nxt = np.roll(poly, -1, axis=0)
+    nxt = _next(poly)
     t = np.linspace(0.0, 1.0, n, endpoint=False)[None, :, None]
     return (poly[:, None, :] * (1 - t) + nxt[:, None, :] * t).reshape(-1, 3)
 
@@ -102,12 +117,12 @@ class Renderer:
     def _to_fixed(uv: np.ndarray) -> np.ndarray:
         # Far outside the frame the distortion polynomial diverges: clamp to what int32
         # fixed point can hold (such polygons are off-screen anyway).
-        uv = np.clip(np.nan_to_num(uv, nan=-1e5), -1e5, 1e5)
-        return np.round(uv * SCALE).astype(np.int32).reshape(-1, 1, 2)
+        return np.round(Renderer._clean(uv) * SCALE).astype(np.int32).reshape(-1, 1, 2)
 
     @staticmethod
     def _clean(uv: np.ndarray) -> np.ndarray:
-        return np.clip(np.nan_to_num(uv, nan=-1e5), -1e5, 1e5)
+        # NaN to -1e5 (fmax ignores NaN), then clamped: np.nan_to_num and np.clip, faster.
+        return np.minimum(np.fmax(uv, -1e5), 1e5)
 
     def _draw_solid(
         self, img: np.ndarray, lab: np.ndarray | None, cam: Camera, s: Solid, light: float
@@ -125,10 +140,14 @@ class Renderer:
             return
         c = cam.pose.centre
         for face, value, label in zip(s.faces, s.intensity, s.labels, strict=True):
-            normal = np.cross(face[1] - face[0], face[2] - face[1])
+            a, b = face[1] - face[0], face[2] - face[1]
+            normal = np.array(
+                (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+            )
             if np.dot(normal, c - face[0]) <= 0:
                 continue  # back face
-            edge = float(np.max(np.linalg.norm(face - np.roll(face, -1, axis=0), axis=1)))
+            d = face - _next(face)
+            edge = float(np.max(np.sqrt(np.add.reduce(d * d, axis=1))))
             poly = _subdivide(face, 1 + int(edge // 40))
             self._fill(img, lab, self._clean(cam.project(poly)), value * light, label)
 
