@@ -15,8 +15,11 @@ import test_api_support
 from aiohttp import WSMsgType
 from test_api_support import AUTH, reply_to, until
 
+from server.api import telemetry
 from server.api.context import API_STATE
-from server.api.telemetry import merge_patch, pick
+from server.api.errors import dumps
+from server.api.messages import StateUpdate
+from server.api.telemetry import _StateUpdateText, merge_patch, pick
 
 # The shared fixtures, bound under names that no test argument shadows.
 api_fixture = test_api_support.api_fixture
@@ -77,6 +80,64 @@ async def test_a_snapshot_then_at_least_15_updates_a_second(api) -> None:
     assert all(u["params"]["changes"] for u in updates)
     assert all("time" not in u["params"]["changes"] for u in updates)
     await ws.close()
+
+
+def test_a_state_update_encoded_once_is_each_clients_own_message() -> None:
+    # A value that looks like the spliced field must not confuse the splice.
+    changes = {"devices": {"arm": {"state": '"seq":-1,', "x": 1.5}}, "estop": None}
+    text = _StateUpdateText(1765700000.25, changes)
+    for seq in (1, 2, 17, 123456):
+        assert text.for_seq(seq) == dumps(StateUpdate(1765700000.25, seq, changes).notification())
+
+
+def apply_patch(target: Any, patch: Any) -> Any:
+    """RFC 7396, as a client applies it."""
+    if not isinstance(patch, dict):
+        return patch
+    out = dict(target) if isinstance(target, dict) else {}
+    for key, value in patch.items():
+        if value is None:
+            out.pop(key, None)
+        else:
+            out[key] = apply_patch(out.get(key), value)
+    return out
+
+
+async def test_clients_sharing_a_patch_each_reach_the_same_state(api, monkeypatch) -> None:
+    # Clients with the same subscription share one computed patch per tick: each must still
+    # get its own gap-free seq, and its snapshot plus its patches must be the daemon's state
+    # at each update's time, the same for every client.
+    encoded = []
+
+    class Counting(_StateUpdateText):
+        def __init__(self, t: float, changes: dict[str, Any]) -> None:
+            encoded.append(t)
+            super().__init__(t, changes)
+
+    monkeypatch.setattr(telemetry, "_StateUpdateText", Counting)
+    fields = ["devices.camera_left.frames", "estop"]
+    clients = [await api.ws_connect("/api/v1/ws") for _ in range(6)]
+    snaps = []
+    for i, ws in enumerate(clients):
+        await subscribe(ws, topics=["state"], fields=fields if i % 3 == 2 else None)
+        snaps.append(json.loads((await ws.receive(timeout=5)).data)["params"]["data"])
+    streams = await asyncio.gather(*(collect(ws, 1.5, "notify_state_update") for ws in clients))
+    by_time: dict[tuple[bool, float], Any] = {}
+    for i, (snap, updates) in enumerate(zip(snaps, streams, strict=True)):
+        assert len(updates) >= 15, (i, len(updates))
+        assert [u["params"]["seq"] for u in updates] == list(range(1, len(updates) + 1))
+        view = snap
+        for u in updates:
+            view = apply_patch(view, u["params"]["changes"])
+            view.pop("time", None)
+            key = (i % 3 == 2, u["params"]["time"])
+            assert by_time.setdefault(key, view) == view, (i, key)
+    shared = [k for k in by_time if not k[0]]
+    assert len(shared) >= 15  # the whole-state clients met at many ticks
+    # One patch per group and tick (two groups here), not one per client.
+    assert len(encoded) <= sum(map(len, streams)) / 2, (len(encoded), sum(map(len, streams)))
+    for ws in clients:
+        await ws.close()
 
 
 async def test_fields_and_a_per_client_rate(api) -> None:

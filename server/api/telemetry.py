@@ -5,7 +5,8 @@ down to some fields). It gets a snapshot of each, then: ``state`` as merge-patch
 its own rate (at most ``telemetry_hz``), and ``grasp`` and ``events`` as they happen. Every
 message goes through the client's bounded queue; a client that lets it fill is dropped,
 never waited for, so one stalled browser cannot hold up the loops or the other clients.
-A message is encoded once, however many clients receive it.
+A message is encoded once, however many clients receive it; a state update's merge patch is
+computed once for all the clients that are due with the same fields and the same last view.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 from aiohttp import WSCloseCode
@@ -36,7 +38,7 @@ from server.daemon.supervisor import Supervisor
 from server.devices.events import StateEvent
 
 log = logging.getLogger("graspd.api.telemetry")
-YIELD_EVERY = 5
+YIELD_EVERY = 10
 """Client updates between yields to the event loop in one telemetry tick."""
 
 SNAPSHOT_EVENTS = 50
@@ -234,11 +236,12 @@ class Telemetry:
                     log.exception("event=state_failed")
                     state = None
                 if state is not None:
+                    shared = _Tick()
                     for k, client in enumerate(due, 1):
-                        self._update(client, state, now)
+                        self._update(client, state, now, shared)
                         if k % YIELD_EVERY == 0:
-                            # Fifty clients' patches are a few ms of work: let the control
-                            # loops run between them rather than wait for all of it.
+                            # Let the control loops run between the clients' sends rather
+                            # than wait for all of them.
                             await asyncio.sleep(0)
             next_t += tick
             delay = next_t - loop.time()
@@ -246,20 +249,68 @@ class Telemetry:
                 next_t = loop.time()  # fell behind: carry on at the rate, not in a burst
             await asyncio.sleep(max(0.0, delay))
 
-    def _update(self, client: Client, state: dict[str, Any], now: float) -> None:
+    def _update(self, client: Client, state: dict[str, Any], now: float, tick: _Tick) -> None:
+        """Send ``client`` what changed; ``tick`` holds this tick's work for reuse.
+
+        Clients that subscribed to the same fields and were last sent the very same view (one
+        object: an earlier tick's, shared) need the same patch: it is computed and encoded
+        once per such group, and only the client's own ``seq`` is spliced in.
+        """
         sub = client.state
         assert sub is not None
         sub.due = max(sub.due + sub.period_s, now)
-        try:
-            view = self._view(sub, state)
-        except KeyError:
-            return  # a subscribed field went away (a device removed): nothing to say
-        changes = merge_patch(sub.last, view)
-        changes.pop("time", None)  # the message carries its own
-        sub.last = view
-        if changes:
+        fields = tuple(sub.fields) if sub.fields else None
+        key = (fields, id(sub.last))
+        patch = tick.patches.get(key)
+        if patch is None:
+            view = tick.views.get(fields)
+            if view is None:
+                try:
+                    view = tick.views[fields] = self._view(sub, state)
+                except KeyError:
+                    return  # a subscribed field went away (a device removed): nothing to say
+            changes = merge_patch(sub.last, view)
+            changes.pop("time", None)  # the message carries its own
+            text = _StateUpdateText(state.get("time", time.time()), changes) if changes else None
+            patch = tick.patches[key] = _Patch(view, text, sub.last)
+        sub.last = patch.view
+        if patch.text is not None:
             sub.seq += 1
-            client.send_message(StateUpdate(state.get("time", time.time()), sub.seq, changes))
+            client.send(patch.text.for_seq(sub.seq))
+
+
+@dataclass
+class _Tick:
+    """One sampler tick's shared work."""
+
+    views: dict[tuple[str, ...] | None, dict[str, Any]] = field(default_factory=dict)
+    """The state as each set of fields sees it."""
+    patches: dict[tuple[Any, ...], _Patch] = field(default_factory=dict)
+    """By (fields, id of the last view sent)."""
+
+
+@dataclass(frozen=True)
+class _Patch:
+    view: dict[str, Any]
+    """What the clients of the group see now (their next ``last``)."""
+    text: _StateUpdateText | None
+    """The encoded update, None if nothing changed."""
+    old: dict[str, Any]
+    """The view the patch was computed from, held for the tick so that its id is not reused."""
+
+
+class _StateUpdateText:
+    """A ``StateUpdate`` notification encoded once, its per-client ``seq`` spliced in."""
+
+    def __init__(self, t: float, changes: dict[str, Any]) -> None:
+        marker = -1  # no client's seq: stands where each client's goes
+        text = dumps(StateUpdate(t, marker, changes).notification())
+        head, sep, tail = text.partition(f'"seq":{marker},')
+        assert sep, text
+        self._head, self._tail = head + '"seq":', "," + tail
+
+    def for_seq(self, seq: int) -> str:
+        return f"{self._head}{seq}{self._tail}"
 
 
 def _event_dict(event: StateEvent) -> dict[str, Any]:
