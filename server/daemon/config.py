@@ -75,6 +75,10 @@ class RigConfig:
     """Seed of the embedded simulated rig."""
     time_scale: float = 1.0
     """Device time to wall time of the embedded simulated rig (0.1: ten times faster)."""
+    render_process: bool = True
+    """Render the embedded rig's camera frames in a worker process, as a real rig's come from
+    outside the daemon; ``false``: in the daemon's own threads, where the renderer's Python
+    holds the GIL the control loops need (tick jitter p99 about 5 ms against 1)."""
     ports_file: str | None = None
     """JSON written by ``graspd sim``: its pty paths and camera URLs fill the serial ports and
     camera sources. Relative to the config file's folder; ``~`` and ``$VARS`` expand."""

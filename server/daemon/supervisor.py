@@ -145,7 +145,11 @@ class Supervisor:
             from server.sim.rig import SimRig
 
             self._workdir = Path(tempfile.mkdtemp(prefix="graspd-rig-"))
-            self.rig = self._given_rig or SimRig(seed=cfg.rig.seed, time_scale=cfg.rig.time_scale)
+            self.rig = self._given_rig or SimRig(
+                seed=cfg.rig.seed,
+                time_scale=cfg.rig.time_scale,
+                render_process=cfg.rig.render_process,
+            )
             ports = await self.rig.start(self._workdir)
             devices_cfg = _on_ports(devices_cfg, ports)
             cameras = [

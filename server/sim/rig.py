@@ -8,6 +8,7 @@ controller sees it only through those drivers and the camera frames.
 from __future__ import annotations
 
 import asyncio
+import logging
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -22,9 +23,11 @@ from server.sim.emulators.ptu import PtuEmulator
 from server.sim.faults import CAMERA_MODES, FaultSwitch
 from server.sim.head import HeadParams, aim_angles
 from server.sim.render import ImagingParams, Renderer
+from server.sim.render_worker import RenderWorker, RenderWorkerError
 from server.sim.scene import SceneObject
 from server.sim.world import World
 
+log = logging.getLogger("graspd.sim.rig")
 SERIAL_DEVICES = ("ptu_left", "ptu_right", "stand", "arm")
 CAMERAS = ("left", "right")
 
@@ -42,7 +45,10 @@ class SimRig:
         aim_error_deg: float = 3.0,
         ptu_zero_rad: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0),
         kin_error_scale: float = 1.0,
+        render_process: bool = False,
     ) -> None:
+        """``render_process``: the cameras' frames are rendered by a worker process
+        (``render_worker``) from ``start`` to ``close``, not by the caller's threads."""
         self.seed = seed
         self.clock = SimClock(time_scale)
         self.rng = np.random.default_rng(seed)
@@ -56,10 +62,13 @@ class SimRig:
         )
         self.world.place_object(obj or SceneObject(position=np.array([300.0, 0.0, 40.0])))
         self.arm.jaw_stop = self.world.jaw_stop
-        imaging = imaging or ImagingParams()
+        self.imaging = imaging or ImagingParams()
         self.renderers = {
-            side: Renderer(768, 576, imaging, seed=seed * 10 + i) for i, side in enumerate(CAMERAS)
+            side: Renderer(768, 576, self.imaging, seed=seed * 10 + i)
+            for i, side in enumerate(CAMERAS)
         }
+        self.render_process = render_process
+        self._worker: RenderWorker | None = None
         self.camera_faults = {side: FaultSwitch(CAMERA_MODES) for side in CAMERAS}
         self._last: dict[str, np.ndarray] = {}
         self._aim_error = math.radians(aim_error_deg)
@@ -79,12 +88,18 @@ class SimRig:
         workdir = Path(workdir)
         workdir.mkdir(parents=True, exist_ok=True)
         self.aim_cameras()
+        if self.render_process and self._worker is None:
+            seeds = {side: self.seed * 10 + i for i, side in enumerate(CAMERAS)}
+            self._worker = RenderWorker(768, 576, self.imaging, seeds)
         for name, emu in self.emulators.items():
             self.ports[name] = await emu.start(workdir / name)
         return dict(self.ports)
 
     async def close(self) -> None:
         await asyncio.gather(*(emu.close() for emu in self.emulators.values()))
+        worker, self._worker = self._worker, None
+        if worker is not None:
+            await asyncio.to_thread(worker.close)
 
     # -- scene set-up and disturbances ------------------------------------------------------
 
@@ -178,9 +193,25 @@ class SimRig:
                 return np.zeros((576, 768), np.uint8)
             if fault.mode == "frozen" and side in self._last:
                 return self._last[side]
-        img, _ = self.render(side)
+        img = self._worker_frame(side)
+        if img is None:
+            img, _ = self.render(side)
         self._last[side] = img
         return img
+
+    def _worker_frame(self, side: str) -> np.ndarray | None:
+        worker = self._worker
+        if worker is None:
+            return None
+        try:
+            return worker.render(side, self.world.camera(side), self.world.solids())
+        except RenderWorkerError as e:
+            # The cameras must not die with a helper process: render here from now on.
+            log.warning("event=render_worker_lost error=%s (rendering in-process)", e)
+            if self._worker is worker:
+                self._worker = None
+                worker.close()
+            return None
 
     def truth(self) -> dict[str, Any]:
         return self.world.truth()
