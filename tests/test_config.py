@@ -137,6 +137,7 @@ def test_a_misspelt_key_is_refused_naming_the_key_the_table_and_the_file(tmp_pat
         ("[devices.stand]\ntravel_mm = [1.0, 2.0]\n", "must hold 3 items, not 2"),
         ("[devices]\narm = 3\n", "key 'arm' in [devices] must be a table"),
         ("[cameras.left]\nfps = -1\n", "[cameras.left]: fps, frame_timeout_s"),
+        ("[control]\nwatchdog_stall_s = 0\n", "key 'watchdog_stall_s' in [control] must be > 0"),
         ("[frobnicate]\nx = 1\n", "unknown key 'frobnicate' at the top level"),
         ("[devices.arm]\nname = 'robot'\n", "key 'name' in [devices.arm] cannot be set"),
         ("[server\n", "not valid TOML"),

@@ -554,10 +554,12 @@ class _Stall:
 async def test_watchdog_halts_and_latches_when_a_loop_stalls(
     aiohttp_client, monkeypatch, loop: str
 ) -> None:
-    async with daemon(rig_config(), vergence=(loop == "vergence")) as (sup, ctl):
+    cfg = rig_config()
+    cfg.control.watchdog_stall_s = 1.0
+    async with daemon(cfg, vergence=(loop == "vergence")) as (sup, ctl):
         rig = sup.rig
         assert rig is not None
-        ctl.watchdog.stall_s = 1.0
+        assert ctl.watchdog.stall_s == 1.0  # from the config
         client = await aiohttp_client(make_app(sup, control=ctl, settings=ApiSettings(TOKEN)))
         tx = TxRecorder(sup)
         stall = _Stall()

@@ -126,6 +126,10 @@ class ControlConfig:
     """The loop stops when every axis is within this of the reference point."""
     max_repetitions: int = 30
     """The loop gives up after this many look-and-move steps."""
+    watchdog_stall_s: float = 10.0
+    """A control loop that moves devices and does not look for this long is stuck: every
+    moving device is halted and latched. Longer than any one motion plus a look at the
+    configured speeds (an arm move at speed 5 takes at most about a second)."""
 
 
 @dataclass
@@ -247,6 +251,8 @@ def _check_rig(config: DaemonConfig, data: Mapping[str, Any]) -> None:
     rig = config.rig
     if rig.time_scale < 0:
         raise _Invalid("key 'time_scale' in [rig] must be >= 0")
+    if not config.control.watchdog_stall_s > 0:
+        raise _Invalid("key 'watchdog_stall_s' in [control] must be > 0")
     if not 0 <= config.server.port <= 65535:
         raise _Invalid("key 'port' in [server] must be 0-65535")
     if rig.simulated:

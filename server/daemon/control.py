@@ -57,7 +57,7 @@ class ControlService:
         self._unsubscribe: Callable[[], None] | None = None
         self._fault_hold = False
         """Vergence is held while a device is faulted: the supervisor's halt-all must last."""
-        self.watchdog = Watchdog(supervisor, self._watched)
+        self.watchdog = Watchdog(supervisor, self._watched, self.config.watchdog_stall_s)
 
     # -- lifecycle ---------------------------------------------------------------------------
 

@@ -29,8 +29,9 @@ from server.devices.camera.frame import Frame
 log = logging.getLogger("graspd.watchdog")
 
 STALL_S = 10.0
-"""Longer than any one motion plus a look at the configured speeds (an arm move at speed 5
-takes at most about a second, a look a tenth of that)."""
+"""The default stall time (``control.watchdog_stall_s``): longer than any one motion plus a
+look at the configured speeds (an arm move at speed 5 takes at most about a second, a look a
+tenth of that)."""
 CHECK_S = 0.1
 
 
