@@ -161,6 +161,20 @@ async def test_a_waiter_learns_of_a_fault_at_once(sim_camera):
     assert time.monotonic() - t0 < 2.0
 
 
+async def test_a_bad_frame_latches_the_fault_before_any_waiter_gets_it(sim_camera):
+    # A grasp waiting for a look must see the fault, not the black or frozen frame: the latch
+    # is set where the frame is checked, not at the next poll.
+    cam, source, _ = sim_camera
+    got: list[float] = []
+    source.mode = "black"
+    with pytest.raises(NotReady):
+        while True:
+            frame = await cam.wait_frame(time.monotonic(), 5.0)
+            got.append(float(frame.image.mean()))
+    assert all(m > 50 for m in got), got  # every frame handed out was a good one
+    assert "black frame" in (cam.fault or "")
+
+
 async def test_a_source_that_raises_is_a_camera_without_frames():
     def broken() -> np.ndarray:
         raise RuntimeError("renderer crashed")

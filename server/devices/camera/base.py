@@ -141,8 +141,10 @@ class CameraBase(Device):
                 self._fps = rate if self._fps is None else 0.9 * self._fps + 0.1 * rate
         self._last_arrival = now
         self._same_run = self._same_run + 1 if grab.same_as_previous else 1
-        # The first problem seen is kept until the device task raises it (``_poll``), so a
-        # short burst of bad frames between two polls is not missed.
+        # Latched here, at the frame, not at the next poll: a control loop waiting for this
+        # very frame must get the fault, not the frame (a grasp then ends faulted, not lost).
+        # The problem is also kept until the device task raises it (``_poll``), which drops
+        # the source for a fresh start.
         if self._problem is None:
             if self._same_run >= self.config.frozen_after:
                 self._problem = f"frozen: {self._same_run} identical frames in a row"
@@ -151,6 +153,8 @@ class CameraBase(Device):
                     f"black frame: mean grey level {grab.mean:.1f} "
                     f"below {self.config.black_level:g}"
                 )
+            if self._problem is not None:
+                self.latch(self._problem)
         self._seq += 1
         self._recent.append(Frame(grab.image, t_exposure, self._seq, self.name))
         self._wake()
