@@ -117,21 +117,7 @@ class IselStand(StandBase):
         right_mm: float | None = None,
         height_mm: float | None = None,
     ) -> CommandResult:
-        requested = self._requested(left_mm, right_mm, height_mm)
-        sent: dict[str, float] = {}
-        clipped: list[str] = []
-        async with self.motion():
-            gen = self._halt_gen
-            targets = await self._read_position()
-            for i, name in enumerate(AXIS_NAMES):
-                if name in requested:
-                    mm = self._clip(i, requested[name])
-                    if mm != requested[name]:
-                        clipped.append(name)
-                    targets[i] = round(mm * STEPS_PER_MM)
-                    sent[name] = targets[i] / STEPS_PER_MM
-            await self._move("M", targets, gen)
-        return CommandResult(requested, sent, clipped)
+        return await self._move_axes(self._requested(left_mm, right_mm, height_mm), relative=False)
 
     async def move_by(
         self,
@@ -139,22 +125,27 @@ class IselStand(StandBase):
         right_mm: float | None = None,
         height_mm: float | None = None,
     ) -> CommandResult:
-        requested = self._requested(left_mm, right_mm, height_mm)
+        return await self._move_axes(self._requested(left_mm, right_mm, height_mm), relative=True)
+
+    async def _move_axes(self, requested: dict[str, float], relative: bool) -> CommandResult:
+        """Clip each requested axis to its travel and send one move: ``M`` to absolute step
+        targets, or ``A`` by relative steps (``requested`` and ``sent`` are then deltas)."""
         sent: dict[str, float] = {}
         clipped: list[str] = []
         async with self.motion():
             gen = self._halt_gen
             current = await self._read_position()
-            deltas = [0, 0, 0]
+            steps = [0, 0, 0] if relative else list(current)
             for i, name in enumerate(AXIS_NAMES):
                 if name in requested:
-                    target = current[i] / STEPS_PER_MM + requested[name]
+                    base = current[i] / STEPS_PER_MM if relative else 0.0
+                    target = base + requested[name]
                     mm = self._clip(i, target)
                     if mm != target:
                         clipped.append(name)
-                    deltas[i] = round(mm * STEPS_PER_MM) - current[i]
-                    sent[name] = deltas[i] / STEPS_PER_MM
-            await self._move("A", deltas, gen)
+                    steps[i] = round(mm * STEPS_PER_MM) - (current[i] if relative else 0)
+                    sent[name] = steps[i] / STEPS_PER_MM
+            await self._move("A" if relative else "M", steps, gen)
         return CommandResult(requested, sent, clipped)
 
     # -- Device --------------------------------------------------------------------------------
