@@ -413,7 +413,7 @@ async def test_producer_renders_once_per_frame_for_all_viewers() -> None:
             seq = producer.seq
             end = loop.time() + 0.6
             while loop.time() < end:
-                frame = await producer.next_frame(seq)
+                frame = await producer.next_part(seq)
                 assert frame is not None
                 seq = frame.seq
                 seqs.append(seq)
@@ -442,7 +442,7 @@ async def test_producer_sends_nothing_without_frames() -> None:
     try:
         async with producer.watching():
             with pytest.raises(TimeoutError):
-                await asyncio.wait_for(producer.next_frame(0), 0.3)
+                await asyncio.wait_for(producer.next_part(0), 0.3)
     finally:
         await producer.close()
 

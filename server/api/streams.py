@@ -15,7 +15,6 @@ from collections.abc import AsyncIterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from aiohttp import web
 
@@ -27,11 +26,10 @@ from server.daemon.supervisor import Supervisor
 from server.devices.camera.base import CameraBase
 from server.devices.camera.frame import Frame
 from server.devices.errors import DeviceTimeout, NotReady
+from server.mjpeg import encode_jpeg, multipart_part, stream
 
 log = logging.getLogger("graspd.api.streams")
 
-BOUNDARY = "graspdframe"
-CONTENT_TYPE = f"multipart/x-mixed-replace; boundary={BOUNDARY}"
 SIDES = ("left", "right")
 SNAPSHOT_TIMEOUT_S = 2.0
 FRAME_WAIT_S = 1.0
@@ -52,16 +50,7 @@ class Encoded:
 
 
 def encode(image: np.ndarray, with_overlay: bool, quality: int) -> bytes:
-    img = overlay(image) if with_overlay else image
-    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, quality])
-    if not ok:
-        raise RuntimeError("JPEG encoding failed")
-    return buf.tobytes()
-
-
-def multipart_part(jpeg: bytes) -> bytes:
-    head = f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n\r\n"
-    return head.encode("ascii") + jpeg + b"\r\n"
+    return encode_jpeg(overlay(image) if with_overlay else image, quality)
 
 
 class Encoder:
@@ -104,7 +93,7 @@ class Encoder:
                 self._task.cancel()
                 self._task = None
 
-    async def next(self, after: int) -> Encoded | None:
+    async def next_part(self, after: int) -> Encoded | None:
         """The latest frame once its ``seq`` exceeds ``after``; None when closing."""
         async with self._cond:
             await self._cond.wait_for(
@@ -199,27 +188,7 @@ def _encoder(request: web.Request) -> Encoder:
 
 
 async def stream_handler(request: web.Request) -> web.StreamResponse:
-    encoder = _encoder(request)
-    response = web.StreamResponse(
-        headers={
-            "Content-Type": CONTENT_TYPE,
-            "Cache-Control": "no-cache, no-store, must-revalidate",
-            "Pragma": "no-cache",
-        }
-    )
-    await response.prepare(request)
-    async with encoder.watching():
-        seq = encoder.seq  # start from the next frame: the latest may be stale
-        while True:
-            encoded = await encoder.next(seq)
-            if encoded is None:
-                break
-            seq = encoded.seq
-            try:
-                await response.write(encoded.part)
-            except (ConnectionError, RuntimeError):
-                break  # the viewer went away
-    return response
+    return await stream(request, _encoder(request))
 
 
 async def snapshot_handler(request: web.Request) -> web.StreamResponse:
@@ -227,7 +196,7 @@ async def snapshot_handler(request: web.Request) -> web.StreamResponse:
     async with encoder.watching():
         try:
             async with asyncio.timeout(SNAPSHOT_TIMEOUT_S):
-                encoded = await encoder.next(encoder.seq)
+                encoded = await encoder.next_part(encoder.seq)
         except TimeoutError:
             encoded = None
     if encoded is None:

@@ -7,8 +7,7 @@ frames then counts frames somebody got. Viewers read the latest encoded frame; o
 slow to take it just misses the frames in between. A ``None`` from the source (the
 ``no_frames`` fault) publishes nothing, so the stream goes quiet as a dead grabber would.
 
-The stream is ``multipart/x-mixed-replace`` with a ``Content-Length`` per part, the form
-FFmpeg's ``mpjpeg`` demuxer reads, so ``cv2.VideoCapture(url, cv2.CAP_FFMPEG)`` opens it.
+The stream's form and writer are ``server.mjpeg``'s, shared with the daemon's own cameras.
 """
 
 from __future__ import annotations
@@ -21,14 +20,13 @@ from collections.abc import AsyncIterator, Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from aiohttp import web
 
+from server.mjpeg import encode_jpeg, multipart_part, stream
+
 log = logging.getLogger("graspd.sim")
 
-BOUNDARY = "graspdframe"
-CONTENT_TYPE = f"multipart/x-mixed-replace; boundary={BOUNDARY}"
 DEFAULT_FPS = 25.0
 JPEG_QUALITY = 90
 ERROR_PAUSE_S = 0.5  # after a failed render, so a broken source does not spin a core
@@ -41,20 +39,6 @@ class Frame:
     part: bytes
     """The whole multipart part (boundary, headers, JPEG, CR LF), built once for all viewers."""
     wall_time: float
-
-
-def multipart_part(jpeg: bytes) -> bytes:
-    head = (
-        f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n\r\n"
-    ).encode("ascii")
-    return head + jpeg + b"\r\n"
-
-
-def encode_jpeg(img: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
-    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, quality])
-    if not ok:
-        raise RuntimeError("JPEG encoding failed")
-    return buf.tobytes()
 
 
 class FrameProducer:
@@ -119,7 +103,7 @@ class FrameProducer:
         finally:
             self._demand -= 1
 
-    async def next_frame(self, after: int) -> Frame | None:
+    async def next_part(self, after: int) -> Frame | None:
         """The latest frame once its ``seq`` exceeds ``after``; None when closing."""
         async with self._cond:
             await self._cond.wait_for(
@@ -168,33 +152,13 @@ class FrameProducer:
 
 async def stream_handler(request: web.Request, producer: FrameProducer) -> web.StreamResponse:
     """``multipart/x-mixed-replace`` for as long as the viewer stays."""
-    resp = web.StreamResponse(
-        headers={
-            "Content-Type": CONTENT_TYPE,
-            "Cache-Control": "no-cache, no-store, must-revalidate",
-            "Pragma": "no-cache",
-        }
-    )
-    await resp.prepare(request)
-    async with producer.watching():
-        # Start from the next frame: the latest may be stale, left from an earlier viewer.
-        seq = producer.seq
-        while True:
-            frame = await producer.next_frame(seq)
-            if frame is None:
-                break
-            seq = frame.seq
-            try:
-                await resp.write(frame.part)
-            except (ConnectionError, RuntimeError):
-                break  # the viewer went away
-    return resp
+    return await stream(request, producer)
 
 
 async def snapshot(producer: FrameProducer, timeout_s: float) -> Frame | None:
     """A frame rendered after this call began (None if none came within ``timeout_s``)."""
     async with producer.watching():
         try:
-            return await asyncio.wait_for(producer.next_frame(producer.seq), timeout_s)
+            return await asyncio.wait_for(producer.next_part(producer.seq), timeout_s)
         except TimeoutError:
             return None
