@@ -1,8 +1,9 @@
 """Our per-pair vision against two libraries' blob finders and a floor, on the same frames.
 
 - ``ours``: ``features.extract`` on both images (segmentation against the local background,
-  components, moments, stripe pairing with sub-pixel lengths, object, its width): the whole
-  per-pair pipeline the grasp loop runs.
+  coarse to fine: full resolution only in boxes round the tiles that can hold a bright
+  pixel; components, moments, stripe pairing with sub-pixel lengths, object, its width): the
+  whole per-pair pipeline the grasp loop runs.
 - ``simpleblob``: OpenCV's ``SimpleBlobDetector`` finding the bright blobs (its own series of
   global thresholds, contours, area limits; no circularity, convexity or inertia filters). It
   gives centres and sizes only: no orientation, length or pixels, so it could not feed the
@@ -47,10 +48,13 @@ from server.pipeline.segmentation import (
     Blob,
     Segmentation,
     SegmentationParams,
-    background,
+    background_small,
     binarise,
+    candidate_boxes,
     extent_along,
     segment,
+    segment_boxes,
+    tile_max,
 )
 
 METHODS = ("ours", "simpleblob", "skimage", "floor")
@@ -234,34 +238,30 @@ def _inside(bbox: tuple[int, int, int, int], shape: tuple[int, ...]) -> bool:
 def stages(images: list[np.ndarray], rounds: int) -> dict[str, Any]:
     """Median ms per image of each step of ``extract``, timed one by one on the same images.
 
-    The steps follow ``segmentation.segment`` and ``features.extract``; the rest of segment
-    (the per-blob masks and moments) is what ``segment`` costs beyond the steps timed,
-    by difference of medians (near 0: within the timing noise).
+    The steps follow ``segmentation.segment_tiled`` (coarse to fine) and
+    ``features.extract``: the background estimate at 1/8 scale, every 8 x 8 tile's brightest
+    pixel, the candidate boxes (the tiles that can hold a bright pixel, grouped), the work
+    in the boxes (the full-resolution background there, threshold, components, moments),
+    then the features. The rest of segment is what it costs beyond the steps timed, by
+    difference of medians (near 0: within the timing noise).
     """
     fp = FeatureParams()
     sp: SegmentationParams = fp.segmentation
+    s = sp.background_scale
+    boxes_key = "in boxes: threshold, components"
     acc: dict[str, list[float]] = {
         k: []
         for k in (
             "extract",
             "segment",
             "background",
-            "threshold",
-            "contrast image",
-            "components with stats",
+            "tile maxima",
+            "candidate boxes",
+            boxes_key,
             "find_gripper",
             "find_object + width",
         )
     }
-
-    def threshold(img: np.ndarray, bg: np.ndarray) -> np.ndarray:
-        return np.asarray(cv2.compare(img, cv2.add(bg, np.full_like(bg, sp.contrast)), cv2.CMP_GT))
-
-    def contrast(img: np.ndarray, bg: np.ndarray) -> np.ndarray:
-        return np.asarray(cv2.subtract(img.astype(np.float32), bg.astype(np.float32)))
-
-    def components(mask: np.ndarray) -> object:
-        return cv2.connectedComponentsWithStats(mask, connectivity=8)
 
     def obj(whole: list[Blob], g: GripperFeatures | None, seg: Segmentation) -> None:
         o = find_object(whole, g, fp)
@@ -275,18 +275,19 @@ def stages(images: list[np.ndarray], rounds: int) -> dict[str, Any]:
         for img in images:
             once("extract", extract, img, fp)
             once("segment", segment, img, sp)
-            once("background", background, img, sp)
-            bg = background(img, sp)
-            once("threshold", threshold, img, bg)
-            once("contrast image", contrast, img, bg)
-            mask, _ = binarise(img, sp)
-            once("components with stats", components, mask)
+            once("background", background_small, img, sp)
+            small = background_small(img, sp)
+            once("tile maxima", tile_max, img, s)
+            top = tile_max(img, s)
+            once("candidate boxes", candidate_boxes, top, small, sp)
+            boxes = candidate_boxes(top, small, sp)
+            once(boxes_key, segment_boxes, img, small, boxes, sp)
             seg = segment(img, sp)
             whole = [b for b in seg.blobs if _inside(b.bbox, img.shape)]
             once("find_gripper", find_gripper, whole, fp, seg)
             once("find_object + width", obj, whole, find_gripper(whole, fp, seg), seg)
     med = {k: float(np.median(v)) * 1e3 for k, v in acc.items()}
-    seg_parts = ("background", "threshold", "contrast image", "components with stats")
+    seg_parts = ("background", "tile maxima", "candidate boxes", boxes_key)
     rest = "rest of segment (by difference)"
     med[rest] = max(0.0, med["segment"] - sum(med[k] for k in seg_parts))
     total = med["extract"]

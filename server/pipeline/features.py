@@ -12,6 +12,7 @@ calibration): image up is the robot's +x (away from the base), image left its +y
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -70,7 +71,7 @@ class ImageFeatures:
 
 
 def _orient(v: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    return v if float(v @ reference) >= 0 else -v
+    return v if float(v[0] * reference[0] + v[1] * reference[1]) >= 0 else -v
 
 
 UP = np.array([0.0, -1.0])  # image of robot +x
@@ -80,39 +81,59 @@ LEFT = np.array([-1.0, 0.0])  # image of robot +y
 def find_gripper(
     blobs: list[Blob], p: FeatureParams, seg: Segmentation | None = None
 ) -> GripperFeatures | None:
+    # Plain floats for the 2-vectors: numpy's dot and norm of two elements go through BLAS,
+    # which costs more than the arithmetic and leaves its worker threads spinning on the
+    # other cores.
     stripes = [b for b in blobs if b.elongation >= p.stripe_min_elongation]
-    best: tuple[float, GripperFeatures] | None = None
-    max_angle = np.radians(p.stripe_max_angle_deg)
+    dirs = [(math.cos(b.orientation), math.sin(b.orientation)) for b in stripes]
+    lengths: dict[int, float] = {}  # sub-pixel lengths, each stripe's once
+
+    def length(i: int) -> float:
+        if i not in lengths:
+            lengths[i] = axis_length(seg, stripes[i]) if seg is not None else stripes[i].length
+        return lengths[i]
+
+    best: tuple[float, tuple[float, ...], int, int] | None = None
+    max_angle = math.radians(p.stripe_max_angle_deg)
     for i, a in enumerate(stripes):
-        for b in stripes[i + 1 :]:
-            da = abs((a.orientation - b.orientation + np.pi / 2) % np.pi - np.pi / 2)
+        for j in range(i + 1, len(stripes)):
+            b = stripes[j]
+            da = abs((a.orientation - b.orientation + math.pi / 2) % math.pi - math.pi / 2)
             if da > max_angle:
                 continue
             ratio = max(a.length, b.length) / max(min(a.length, b.length), 1e-6)
             if ratio > p.stripe_max_length_ratio:
                 continue
-            ca, cb = np.array(a.centroid), np.array(b.centroid)
-            axis = _orient((a.direction + _orient(b.direction, a.direction)) / 2, UP)
-            axis /= np.linalg.norm(axis)
-            sep = cb - ca
-            along = float(sep @ axis)
-            gap = float(np.linalg.norm(sep - along * axis))
+            (ax, ay), (bx, by) = dirs[i], dirs[j]
+            if ax * bx + ay * by < 0:  # b's direction the way a's points
+                bx, by = -bx, -by
+            ux, uy = (ax + bx) / 2, (ay + by) / 2
+            if uy > 0:  # toward image up (UP)
+                ux, uy = -ux, -uy
+            norm = math.hypot(ux, uy)
+            ux, uy = ux / norm, uy / norm
+            sx, sy = b.centroid[0] - a.centroid[0], b.centroid[1] - a.centroid[1]
+            along = sx * ux + sy * uy
+            gap = math.hypot(sx - along * ux, sy - along * uy)
             g_l = (a.length + b.length) / 2
             # A jaw pair stands side by side: small offset along, a gap of about a length.
             if gap < 0.25 * g_l or gap > 2.5 * g_l or abs(along) > 0.5 * g_l:
                 continue
-            if seg is not None:  # the sub-pixel length, once the pair is plausible
-                g_l = (axis_length(seg, a) + axis_length(seg, b)) / 2
+            g_l = (length(i) + length(j)) / 2  # the sub-pixel length, once plausible
             score = da / max_angle + (ratio - 1) + abs(along) / g_l
             # The centroids are apart along the gripper's lateral axis, so their separation
             # is that axis' image: the parallelogram's other side (Fig. 5), which in an
             # oblique view is not perpendicular to the stripes.
-            g_w = float(np.linalg.norm(sep))
-            lateral = _orient(sep / g_w, LEFT)
-            feat = GripperFeatures((ca + cb) / 2, g_l, g_w, axis, lateral, (a, b))
+            g_w = math.hypot(sx, sy)
             if best is None or score < best[0]:
-                best = (score, feat)
-    return None if best is None else best[1]
+                best = (score, (g_l, g_w, ux, uy, sx, sy), i, j)
+    if best is None:
+        return None
+    _, (g_l, g_w, ux, uy, sx, sy), i, j = best
+    a, b = stripes[i], stripes[j]
+    p_img = np.array([(a.centroid[0] + b.centroid[0]) / 2, (a.centroid[1] + b.centroid[1]) / 2])
+    lateral = _orient(np.array([sx / g_w, sy / g_w]), LEFT)
+    return GripperFeatures(p_img, g_l, g_w, np.array([ux, uy]), lateral, (a, b))
 
 
 def find_object(
@@ -139,9 +160,13 @@ def _inside(bbox: tuple[int, int, int, int], w: int, h: int) -> bool:
 
 def extract(img: np.ndarray, p: FeatureParams | None = None) -> ImageFeatures:
     p = p or FeatureParams()
-    seg: Segmentation = segment(img, p.segmentation)
+    return features_of(segment(img, p.segmentation), p)
+
+
+def features_of(seg: Segmentation, p: FeatureParams) -> ImageFeatures:
+    """The features of a frame's segmentation (``extract`` after ``segment``)."""
     # A blob cut by the image border has a false centroid and length: not trusted.
-    h, w = img.shape[:2]
+    h, w = seg.shape
     whole = [b for b in seg.blobs if _inside(b.bbox, w, h)]
     g = find_gripper(whole, p, seg)
     o = find_object(whole, g, p)
