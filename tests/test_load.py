@@ -27,7 +27,7 @@ TICK_S = 0.010
 WINDOW_S = 6.0
 """Each measurement: a grasp, and the load going on until this many seconds have passed."""
 JITTER_P99_MS = 10.0
-"""The issue's bound on the loop period's jitter at p99 (see the test for what is asserted)."""
+"""The issue's bound on the loop period's jitter at p99, under the load."""
 
 CLIENTS = r"""
 import asyncio, json, sys, time
@@ -234,13 +234,7 @@ async def test_a_grasp_under_50_websocket_clients_and_10_mjpeg_viewers() -> None
         assert stats["ws_closed_early"] == 0
         assert min(stats["ws_messages"]) > 10  # every client was served all along
         assert min(stats["mjpeg_frames"]) > 5
-        # The issue's bound is 10 ms at p99. On the 2-core machine these tests were written on
-        # it holds only sometimes, loaded or not (quiet machine: p99 3.5-10.6 ms without clients,
-        # 9-20 ms with them; shared with an experiment run: 11-25 ms and 13-119 ms; see
-        # docs/reliability.md). So a bound that holds is asserted: it catches the loop being
-        # blocked for good, not the machine being busy.
-        assert ld["p50_ms"] < JITTER_P99_MS, ld  # typically on time: this holds everywhere
-        assert ld["p99_ms"] < JITTER_P99_LOADED_MS, ld
-
-
-JITTER_P99_LOADED_MS = 250.0
+        # The issue's bound. What it took on the 2-core machine (docs/reliability.md): the
+        # embedded rig renders in a worker process, the renderer's own Python is lean, and
+        # the telemetry computes one patch per group of like subscriptions, not per client.
+        assert ld["p99_ms"] < JITTER_P99_MS, ld
