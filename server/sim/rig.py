@@ -206,10 +206,11 @@ class SimRig:
         try:
             return worker.render(side, self.world.camera(side), self.world.solids())
         except RenderWorkerError as e:
-            # The cameras must not die with a helper process: render here from now on.
-            log.warning("event=render_worker_lost error=%s (rendering in-process)", e)
+            # The cameras must not die with a helper process: render here from now on (said
+            # once: the other camera's thread may find the worker gone too).
             if self._worker is worker:
                 self._worker = None
+                log.warning("event=render_worker_lost error=%s (rendering in-process)", e)
                 worker.close()
             return None
 
