@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from aiohttp import web
 
+from server.devices.camera.base import Grab
 from server.devices.camera.config import CameraConfig
 from server.devices.camera.inprocess import InProcessCamera
 from server.devices.camera.opencv import OpenCvCamera
@@ -173,6 +174,27 @@ async def test_a_bad_frame_latches_the_fault_before_any_waiter_gets_it(sim_camer
             got.append(float(frame.image.mean()))
     assert all(m > 50 for m in got), got  # every frame handed out was a good one
     assert "black frame" in (cam.fault or "")
+
+
+async def test_a_reset_starts_the_count_of_identical_frames_afresh():
+    # A frozen run counted before a reset must not be finished by one more identical frame
+    # grabbed before the cause was cleared (seen once in the fault matrix: "frozen: 13").
+    cam = InProcessCamera(config(frozen_after=10), EventBus(), FakeSource())
+    img = np.full((H, W), 120, np.uint8)
+
+    def push(same: bool) -> None:
+        cam._push(cam._session, Grab(img, 120.0, same), time.monotonic())
+
+    for k in range(12):
+        push(k > 0)
+    assert "frozen" in (cam.fault or "")
+    await cam.reset()
+    assert cam.fault is None
+    push(True)  # the last frozen frame, grabbed before the clear
+    assert cam.fault is None
+    for _ in range(9):
+        push(True)  # still frozen after the reset: found again, as a fresh run
+    assert "frozen: 10 identical" in (cam.fault or "")
 
 
 async def test_a_source_that_raises_is_a_camera_without_frames():

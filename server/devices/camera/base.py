@@ -212,8 +212,11 @@ class CameraBase(Device):
 
     async def reset(self) -> None:
         # A problem still pending from a frame before the reset is stale (it would latch the
-        # camera again at the next poll); one that persists shows in the very next frame.
+        # camera again at the next poll), and so is a run of identical frames counted before
+        # it (one more frame grabbed before the cause was cleared would finish the run); a
+        # condition that persists shows again in the next frames.
         self._problem = None
+        self._same_run = 0
         await super().reset()
 
     def position(self) -> dict[str, Any]:
