@@ -8,8 +8,9 @@ parts misses the ones in between and never holds up the source or the other view
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
-from typing import Protocol
+from typing import Generic, Protocol, TypeVar
 
 import cv2
 import numpy as np
@@ -44,6 +45,41 @@ class PartSource(Protocol):
 
     async def next_part(self, after: int) -> Part | None:
         """The latest part once its ``seq`` exceeds ``after``; None when closing."""
+
+
+P = TypeVar("P", bound=Part)
+
+
+class LatestPart(Generic[P]):
+    """A source's newest part, and the viewers waiting for a newer one (a source keeps one
+    and serves ``seq`` and ``next_part`` from it)."""
+
+    def __init__(self) -> None:
+        self.latest: P | None = None
+        self.closed = False
+        self._cond = asyncio.Condition()
+
+    @property
+    def seq(self) -> int:
+        return self.latest.seq if self.latest is not None else 0
+
+    async def publish(self, part: P) -> None:
+        self.latest = part
+        async with self._cond:
+            self._cond.notify_all()
+
+    async def next_part(self, after: int) -> P | None:
+        async with self._cond:
+            await self._cond.wait_for(
+                lambda: self.closed or (self.latest is not None and self.latest.seq > after)
+            )
+        return None if self.closed else self.latest
+
+    async def close(self) -> None:
+        """Wake every waiter with None."""
+        self.closed = True
+        async with self._cond:
+            self._cond.notify_all()
 
 
 def encode_jpeg(image: np.ndarray, quality: int) -> bytes:

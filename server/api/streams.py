@@ -26,7 +26,7 @@ from server.daemon.supervisor import Supervisor
 from server.devices.camera.base import CameraBase
 from server.devices.camera.frame import Frame
 from server.devices.errors import DeviceTimeout, NotReady
-from server.mjpeg import encode_jpeg, multipart_part, stream
+from server.mjpeg import LatestPart, encode_jpeg, multipart_part, stream
 
 log = logging.getLogger("graspd.api.streams")
 
@@ -67,17 +67,19 @@ class Encoder:
         self._executor = executor
         self._period = 1.0 / fps
         self._quality = quality
-        self.latest: Encoded | None = None
-        self._cond = asyncio.Condition()
+        self._parts: LatestPart[Encoded] = LatestPart()
         self._viewers = 0
         self._task: asyncio.Task[None] | None = None
-        self._closed = False
         self.encoded = 0
         """Frames encoded in all (for tests: once per frame, not per viewer)."""
 
     @property
     def seq(self) -> int:
-        return self.latest.seq if self.latest is not None else 0
+        return self._parts.seq
+
+    @property
+    def latest(self) -> Encoded | None:
+        return self._parts.latest
 
     @contextlib.asynccontextmanager
     async def watching(self) -> AsyncIterator[None]:
@@ -95,16 +97,10 @@ class Encoder:
 
     async def next_part(self, after: int) -> Encoded | None:
         """The latest frame once its ``seq`` exceeds ``after``; None when closing."""
-        async with self._cond:
-            await self._cond.wait_for(
-                lambda: self._closed or (self.latest is not None and self.latest.seq > after)
-            )
-        return None if self._closed else self.latest
+        return await self._parts.next_part(after)
 
     async def close(self) -> None:
-        self._closed = True
-        async with self._cond:
-            self._cond.notify_all()
+        await self._parts.close()
         if self._task is not None:
             self._task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
@@ -139,9 +135,9 @@ class Encoder:
                 continue
             last = frame
             self.encoded += 1
-            self.latest = Encoded(self.seq + 1, frame.seq, jpeg, multipart_part(jpeg), time.time())
-            async with self._cond:
-                self._cond.notify_all()
+            await self._parts.publish(
+                Encoded(self.seq + 1, frame.seq, jpeg, multipart_part(jpeg), time.time())
+            )
             # No faster than stream_fps, whatever the camera gives.
             await asyncio.sleep(max(0.0, self._period - (loop.time() - started)))
 

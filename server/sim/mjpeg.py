@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from aiohttp import web
 
-from server.mjpeg import encode_jpeg, multipart_part, stream
+from server.mjpeg import LatestPart, encode_jpeg, multipart_part, stream
 
 log = logging.getLogger("graspd.sim")
 
@@ -61,31 +61,27 @@ class FrameProducer:
         # One thread per camera: the renderer is not shared between threads, and the two
         # cameras render side by side.
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"sim-{name}")
-        self._latest: Frame | None = None
-        self._cond = asyncio.Condition()
+        self._parts: LatestPart[Frame] = LatestPart()
         self._demand = 0
         self._wanted = asyncio.Event()
-        self._closed = False
         self._task: asyncio.Task[None] | None = None
         self.frames_produced = 0
 
     @property
     def seq(self) -> int:
         """Sequence number of the latest frame (0: none yet)."""
-        return self._latest.seq if self._latest is not None else 0
+        return self._parts.seq
 
     @property
     def latest(self) -> Frame | None:
-        return self._latest
+        return self._parts.latest
 
     def start(self) -> None:
         self._task = asyncio.create_task(self._run(), name=f"producer-{self.name}")
 
     async def close(self) -> None:
-        self._closed = True
+        await self._parts.close()
         self._wanted.set()
-        async with self._cond:
-            self._cond.notify_all()
         if self._task is not None:
             self._task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
@@ -105,11 +101,7 @@ class FrameProducer:
 
     async def next_part(self, after: int) -> Frame | None:
         """The latest frame once its ``seq`` exceeds ``after``; None when closing."""
-        async with self._cond:
-            await self._cond.wait_for(
-                lambda: self._closed or (self._latest is not None and self._latest.seq > after)
-            )
-            return None if self._closed else self._latest
+        return await self._parts.next_part(after)
 
     def _grab(self) -> bytes | None:
         # Runs in the worker thread: render (faults applied) and encode.
@@ -119,16 +111,13 @@ class FrameProducer:
         return encode_jpeg(img, self._quality)
 
     async def _publish(self, jpeg: bytes) -> None:
-        seq = self.seq + 1
-        self._latest = Frame(seq, jpeg, multipart_part(jpeg), time.time())
         self.frames_produced += 1
-        async with self._cond:
-            self._cond.notify_all()
+        await self._parts.publish(Frame(self.seq + 1, jpeg, multipart_part(jpeg), time.time()))
 
     async def _run(self) -> None:
         loop = asyncio.get_running_loop()
         due = loop.time()
-        while not self._closed:
+        while not self._parts.closed:
             if self._demand == 0:
                 self._wanted.clear()
                 await self._wanted.wait()
