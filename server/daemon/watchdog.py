@@ -28,10 +28,6 @@ from server.devices.camera.frame import Frame
 
 log = logging.getLogger("graspd.watchdog")
 
-STALL_S = 10.0
-"""The default stall time (``control.watchdog_stall_s``): longer than any one motion plus a
-look at the configured speeds (an arm move at speed 5 takes at most about a second, a look a
-tenth of that)."""
 CHECK_S = 0.1
 
 
@@ -56,10 +52,11 @@ class Watchdog:
         self,
         supervisor: Supervisor,
         watched: Callable[[], str | None],
-        stall_s: float = STALL_S,
+        stall_s: float,
         check_s: float = CHECK_S,
     ) -> None:
-        """``watched``: the name of the loop that moves devices now (None: none does)."""
+        """``watched``: the name of the loop that moves devices now (None: none does);
+        ``stall_s``: ``control.watchdog_stall_s``, whose default says why 10 s."""
         self.supervisor = supervisor
         self.watched = watched
         self.stall_s = stall_s
