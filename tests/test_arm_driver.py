@@ -168,35 +168,45 @@ async def test_jaw_width_is_clipped_and_remembered(make: MakeRig) -> None:
     assert sent(arm, b"GO", b"GC") == [b"GO\r", b"GC\r"]
 
 
-async def test_halt_mid_move_stops_the_arm_and_latches(make: MakeRig) -> None:
+async def test_halt_mid_move_stops_the_arm_where_it_is_and_reports_it(make: MakeRig) -> None:
     emu, arm = await make(time_scale=0.1, speed=2)
     move = asyncio.create_task(arm.move_to(400.0, -150.0, 60.0))
     await wait_for(lambda: emu.moving)
     await asyncio.sleep(0.05)
     await arm.halt()
-    with pytest.raises(DeviceReportedError, match="halt"):
-        await asyncio.wait_for(move, 1.0)
+    result = await asyncio.wait_for(move, 1.0)
     assert not emu.moving
-    assert np.linalg.norm(emu.gripper_pose().position - [400, -150, 60]) > 20
-    assert arm.state == DeviceState.FAULTED
-    with pytest.raises(NotReady):
+    stopped = emu.gripper_pose().position
+    assert np.linalg.norm(stopped - [400, -150, 60]) > 20
+    # The full target is what was sent; where the arm stopped is what it reached.
+    assert result.interrupted
+    assert result.sent["x_mm"] == 400.0
+    assert result.reached is not None
+    np.testing.assert_allclose(
+        [result.reached["x_mm"], result.reached["y_mm"], result.reached["z_mm"]], stopped, atol=3.0
+    )
+    # The halt's error state stays until an explicit reset: nothing clears it on its own.
+    n = len(arm.line.tx_log)
+    with pytest.raises(NotReady, match="halted"):
         await arm.move_to(300.0, 0.0, 100.0)
+    assert arm.line.tx_log[n:] == []  # refused before a byte went out
+    assert emu.error_state == 1
     await arm.reset()
     await wait_for(lambda: arm.state == DeviceState.READY)
-    await wait_for(lambda: emu.error_state == 0)  # reset() sent RS
+    assert emu.error_state == 0  # reset() sent RS
     await arm.move_to(300.0, 0.0, 100.0)
     np.testing.assert_allclose(xyz(arm), [300, 0, 100], atol=2.5)
 
 
-async def test_halt_while_idle_needs_no_reset(make: MakeRig) -> None:
-    emu, arm = await make()
-    await arm.halt()
-    await wait_for(lambda: emu.error_state == 1)
-    assert arm.fault is None
-    # The driver knows the unit's error state is its own halt's and clears it first.
+async def test_a_controlled_stop_leaves_the_arm_ready(make: MakeRig) -> None:
+    emu, arm = await make(time_scale=0.1, speed=2)
+    move = asyncio.create_task(arm.move_to(400.0, -150.0, 60.0))
+    await wait_for(lambda: emu.moving)
+    await arm.stop()
+    assert (await asyncio.wait_for(move, 1.0)).interrupted
+    assert arm.fault is None and emu.error_state == 0
+    assert sent(arm, b"HL", b"RS")[-2:] == [b"HL\r", b"RS\r"]
     await arm.move_to(300.0, 0.0, 100.0)
-    tail = sent(arm, b"HL", b"RS", b"MP")
-    assert tail == [b"HL\r", b"RS\r", b"MP 300.0,0.0,100.0,0.0,0.0\r"]
     np.testing.assert_allclose(xyz(arm), [300, 0, 100], atol=2.5)
 
 

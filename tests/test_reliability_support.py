@@ -173,10 +173,10 @@ class TxRecorder:
 
             async def timed_transact(
                 payload: bytes, read: Any, timeout: float | None = None,
-                _name: str = name, _transact: Any = transact,
+                _name: str = name, _transact: Any = transact, **kw: Any,
             ) -> Any:  # fmt: skip
                 started = time.monotonic()
-                reply = await _transact(payload, read, timeout)
+                reply = await _transact(payload, read, timeout, **kw)
                 if read is not None:
                     self.answered[_name].append((started, time.monotonic()))
                 return reply

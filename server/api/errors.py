@@ -19,7 +19,9 @@ from aiohttp import web
 
 from server.daemon.control import GraspBusy
 from server.daemon.jog import OperatorBusy
+from server.daemon.supervisor import HomingUnderWay
 from server.devices.errors import DeviceError, LimitError, NotReady
+from server.devices.ownership import DeviceBusy
 
 log = logging.getLogger("graspd.api")
 
@@ -68,7 +70,7 @@ def as_api_error(exc: BaseException) -> ApiError:
         return exc
     if isinstance(exc, GraspBusy):
         return ApiError(409, "grasp_running", str(exc))
-    if isinstance(exc, OperatorBusy):
+    if isinstance(exc, (OperatorBusy, DeviceBusy, HomingUnderWay)):
         return ApiError(409, "busy", str(exc))
     if isinstance(exc, NotReady):
         return ApiError(503, "not_ready", str(exc))

@@ -1,7 +1,10 @@
 """The supervisor: owns the event bus, every device, the simulated rig and background tasks.
 
-Safety lives here, above the drivers: a device entering FAULTED halts every other device,
-and an emergency stop halts all of them at once and latches them until ``reset``.
+Safety is decided here and enforced at each device's gate, where bytes are written
+(``server.devices.base``): a device entering FAULTED drops what is queued for every device
+and halts them all; an emergency stop latches every mover and halts it at once. Until
+``reset``, the interlock refuses every motion command on every device at its gate. The
+supervisor also keeps the register of who drives which device (``MotionOwners``).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from server.devices.camera.inprocess import InProcessCamera
 from server.devices.camera.opencv import OpenCvCamera
 from server.devices.errors import NotReady
 from server.devices.events import DeviceState, EventBus, StateEvent
+from server.devices.ownership import MotionOwners
 
 if TYPE_CHECKING:
     from server.sim.rig import SimRig
@@ -39,6 +43,10 @@ TASK_HEALTHY_S = 60.0
 """A task that ran this long before crashing starts over from the shortest backoff."""
 
 TaskFactory = Callable[[], Coroutine[Any, Any, None]]
+
+
+class HomingUnderWay(NotReady):
+    """Home asked for while devices are still homing (after a reset, or at start)."""
 
 
 @dataclass
@@ -79,6 +87,8 @@ class Supervisor:
         self._unsubscribe: Callable[[], None] | None = None
         self._workdir: Path | None = None
         self._started = False
+        self.owners = MotionOwners()
+        """Who drives which device: a grasp, the vergence loop or the operator."""
 
     # -- lifecycle ------------------------------------------------------------------------------
 
@@ -90,6 +100,8 @@ class Supervisor:
             devices = self._given if self._given is not None else await self._build()
             self.devices = {d.name: d for d in devices}
             for device in devices:
+                device.interlock = self.interlock
+                device.owners = self.owners
                 await device.start()
         except BaseException:
             await self.close()
@@ -177,6 +189,19 @@ class Supervisor:
     def estopped(self) -> bool:
         return self._estop is not None
 
+    def interlock(self) -> str | None:
+        """Why no device may move now, or None: checked at every motion command's gate."""
+        if self._estop is not None:
+            return f"emergency stop latched ({self._estop['reason']})"
+        for device in self.devices.values():
+            if device.fault is not None:
+                return f"{device.name} is faulted (reset first)"
+        return None
+
+    @property
+    def movers(self) -> list[Device]:
+        return [d for d in self.devices.values() if d.kind != "camera"]
+
     def require_clear(self) -> None:
         """For the control loops: refuse to start motion while the e-stop is latched."""
         if self._estop is not None:
@@ -198,6 +223,7 @@ class Supervisor:
             "simulated": self.config.rig.simulated,
             "ready": ready and self._estop is None,
             "estop": {"latched": self._estop is not None, **(self._estop or {})},
+            "owners": self.owners.snapshot(),
             "devices": devices,
             "tasks": {
                 t.name: {"state": t.state, "restarts": t.restarts, "last_error": t.last_error}
@@ -219,7 +245,10 @@ class Supervisor:
         if self._estopping or not self._started:
             return  # the stop halts everything already; on close there is nothing to save
         log.warning("event=halt_all cause=fault device=%s fault=%s", event.device, event.fault)
-        self._spawn(self._halt(d for d in self.devices.values() if d.name != event.device))
+        others = [d for d in self.devices.values() if d.name != event.device]
+        for device in others:
+            device.interrupt()  # now, not when the halt task runs: queued commands drop
+        self._spawn(self._halt(others))
 
     def _spawn(self, coro: Coroutine[Any, Any, Any]) -> None:
         task = asyncio.get_running_loop().create_task(coro)
@@ -270,10 +299,14 @@ class Supervisor:
         Raises NotReady while the e-stop is latched or a device is faulted or disconnected.
         """
         self.require_clear()
-        movers = [d for d in self.devices.values() if d.kind != "camera"]
+        movers = self.movers
         for d in movers:
             if d.fault is not None or not d.connected:
                 raise NotReady(f"{d.name} cannot home: {d.fault or 'not connected'}")
+        homing = [d.name for d in movers if d.state == DeviceState.HOMING or not d.homed]
+        if homing:
+            # Halting a homing run would fault it (the arm's NT ends in ER 1): wait for it.
+            raise HomingUnderWay(f"homing is under way ({', '.join(homing)}): wait for it")
         await self._halt(movers)
         for d in movers:
             # The device task re-runs its homing when it finds the device unhomed.

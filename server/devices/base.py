@@ -5,6 +5,14 @@ ready. Any ``DeviceError`` latches a fault: the device enters FAULTED, listeners
 supervisor) halt every other device, and the device refuses motion until ``reset``. While
 faulted the task keeps reconnecting in the background with backoff, so that a reset can
 succeed as soon as the cause has gone.
+
+The motion gate: every motion command runs inside ``motion()``, which takes the device's
+commands one at a time and hands out a ``Gate``. Drivers pass ``gate.check`` to the serial
+line, which calls it at the instant the command's bytes are written, under the line's lock.
+It refuses when the device is faulted; when a latch or a halt came after the command was
+given (``epoch``: everything queued behind an e-stop is dropped, even if a reset followed);
+when the supervisor's ``interlock`` says no (an e-stop, a fault on any device); and when
+another owner has taken the device (``ownership``). Nothing but ``reset`` clears a fault.
 """
 
 from __future__ import annotations
@@ -13,12 +21,13 @@ import asyncio
 import contextlib
 import logging
 from abc import ABC, abstractmethod
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from server.devices.errors import DeviceDisconnected, DeviceError, NotReady
+from server.devices.errors import DeviceDisconnected, DeviceError, MotionDropped, NotReady
 from server.devices.events import DeviceState, EventBus, StateEvent
+from server.devices.ownership import DeviceBusy, MotionOwners, current_owner
 
 log = logging.getLogger("graspd.devices")
 
@@ -33,10 +42,42 @@ class CommandResult:
     """The target as it went out to the device, after clipping to the limits."""
     clipped: list[str] = field(default_factory=list)
     """Names of the fields that were clipped."""
+    interrupted: bool = False
+    """A halt (an e-stop, a fault elsewhere, a cancel) cut the motion short."""
+    reached: dict[str, Any] | None = None
+    """Where the device reported itself when the command ended (its ``position()``): for a
+    move cut short, where it stopped."""
 
     @property
     def was_clipped(self) -> bool:
         return bool(self.clipped)
+
+
+class Gate:
+    """What a motion command must pass at the instant its bytes are written."""
+
+    def __init__(self, device: Device, owner: str | None, *, interlocked: bool = True) -> None:
+        self.device = device
+        self.epoch = device.epoch
+        """The device's epoch when the command was given."""
+        self.owner = owner
+        """The command's owner; None: no ownership check (homing, by the device's task)."""
+        self.interlocked = interlocked
+        """Whether the supervisor's interlock applies (not to homing after a reset)."""
+
+    def check(self) -> None:
+        d = self.device
+        if d.fault is not None:
+            raise MotionDropped(f"{d.name}: command dropped: {d.fault}")
+        if d.epoch != self.epoch:
+            raise MotionDropped(f"{d.name}: command dropped: halted after it was given")
+        if self.interlocked and d.interlock is not None:
+            why = d.interlock()
+            if why is not None:
+                raise MotionDropped(f"{d.name}: command dropped: {why}")
+        owners = d.owners
+        if self.owner is not None and owners is not None and not owners.holds(self.owner, d.name):
+            raise DeviceBusy(f"{d.name}: command dropped: taken over by {owners.owner(d.name)}")
 
 
 class Device(ABC):
@@ -54,6 +95,15 @@ class Device(ABC):
         self._reset_event = asyncio.Event()
         self._closing = False
         self._lost_since_home = False
+        self.epoch = 0
+        """Bumped by every latch and halt: commands given before then are dropped."""
+        self.interlock: Callable[[], str | None] | None = None
+        """Set by the supervisor: why no device may move now (an e-stop, a fault), or None."""
+        self.owners: MotionOwners | None = None
+        """Set by the supervisor: who drives which device (None: no ownership checks)."""
+        self.homing_gate = Gate(self, None, interlocked=False)
+        """The gate of the homing under way (made by the device's task before ``_home``)."""
+        self._motion_lock = asyncio.Lock()
 
     # -- what a driver implements ---------------------------------------------------------
 
@@ -119,7 +169,9 @@ class Device(ABC):
     # -- faults -------------------------------------------------------------------------------
 
     def latch(self, message: str) -> None:
-        """Latch a fault. Idempotent: the first message is kept until reset."""
+        """Latch a fault. Idempotent: the first message is kept until reset. Whatever was
+        queued for the device is dropped at its gate."""
+        self.epoch += 1
         if self.fault is None:
             self.fault = message
             log.error("device=%s fault=%s", self.name, message)
@@ -133,14 +185,47 @@ class Device(ABC):
             ready = self.homed and not self._lost_since_home
             self._set_state(DeviceState.READY if ready else DeviceState.HOMING)
 
+    def interrupt(self) -> None:
+        """Drop every command given so far (each fails at its gate); motion goes on."""
+        self.epoch += 1
+
     async def halt(self) -> None:
-        """Stop motion. Failing to reach the device latches a fault but does not raise."""
+        """Stop motion and drop whatever is queued. Failing to reach the device latches a
+        fault but does not raise."""
+        self.epoch += 1
         if not self.connected:
             return
         try:
             await self._halt()
         except DeviceError as e:
             self.latch(f"halt failed: {e}")
+
+    async def stop(self) -> None:
+        """A controlled stop (a cancelled grasp): halt, then leave the device ready where it
+        stopped, with no fault."""
+        await self.halt()
+        await self.recover()
+
+    async def quiesce(self, timeout: float = 5.0) -> None:
+        """Wait for the motion command in flight (if any) to end; a halt ends it soon."""
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(timeout), self._motion_lock:
+                pass
+
+    async def recover(self) -> None:
+        """After a controlled halt: clear the halt's own state (the driver's ``_recover``)
+        and refresh the position, once the command the halt cut short has ended. A device
+        that cannot be brought back latches a fault."""
+        if not self.connected or self.fault is not None:
+            return
+        try:
+            async with self._motion_lock:
+                await self._recover()
+        except DeviceError as e:
+            self.latch(f"recovery after a stop failed: {e}")
+
+    async def _recover(self) -> None:  # noqa: B027 - optional hook
+        """After a controlled stop: clear the halt's state, refresh the position."""
 
     def require_ready(self) -> None:
         if self.fault is not None:
@@ -151,12 +236,28 @@ class Device(ABC):
             raise NotReady(f"{self.name} is not homed")
 
     @contextlib.asynccontextmanager
-    async def motion(self) -> AsyncIterator[None]:
-        """Wrap a motion command: guard, MOVING state, fault latching on error."""
+    async def motion(self) -> AsyncIterator[Gate]:
+        """Wrap a motion command: the gate (its epoch taken now, as the command is given),
+        one command at a time, MOVING state, fault latching on a device error."""
+        owner = current_owner.get()
+        gate = Gate(self, owner)
         self.require_ready()
-        self._set_state(DeviceState.MOVING)
+        owners = self.owners
+        if owners is not None:
+            # Held for the command's length (counted: the owner may hold it already, as a
+            # grasp does); DeviceBusy if another owner drives the device.
+            owners.acquire(owner, [self.name])
         try:
-            yield
+            async with self._motion_lock:
+                gate.check()  # dropped while it waited its turn: nothing to send
+                self._set_state(DeviceState.MOVING)
+                try:
+                    yield gate
+                finally:
+                    if self.state == DeviceState.MOVING:
+                        self._set_state(DeviceState.READY)
+        except NotReady:
+            raise  # refused at the gate: nothing was sent, nothing to latch
         except DeviceError as e:
             self.latch(str(e))
             if isinstance(e, DeviceDisconnected):
@@ -167,8 +268,8 @@ class Device(ABC):
                 raise
             raise type(e)(f"{self.name}: {e}") from e
         finally:
-            if self.state == DeviceState.MOVING:
-                self._set_state(DeviceState.READY)
+            if owners is not None:
+                owners.release(owner, [self.name])
 
     # -- the task -------------------------------------------------------------------------------
 
@@ -200,6 +301,7 @@ class Device(ABC):
                 if not self.homed or self._lost_since_home:
                     self._set_state(DeviceState.HOMING)
                     self.homed = False
+                    self.homing_gate = Gate(self, None, interlocked=False)
                     await self._home()
                     self.homed = True
                     self._lost_since_home = False

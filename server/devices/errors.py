@@ -25,6 +25,10 @@ class NotReady(DeviceError):
     """A motion command while the device is not homed, faulted or disconnected."""
 
 
+class MotionDropped(NotReady):
+    """A motion command dropped at its gate: an e-stop, a fault or a halt came first."""
+
+
 class LimitError(ValueError):
     """A command outside the device's limits or the arm's workspace, refused before sending.
 

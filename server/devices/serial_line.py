@@ -3,7 +3,11 @@
 Built on pyserial-asyncio-fast (the maintained fork of pyserial-asyncio). Framing is the
 caller's: ``transact`` takes a coroutine that reads one reply from the stream, such as
 ``read_line`` or ``read_exactly``. After a timeout or a garbled reply the input is flushed
-before the next request, so that a late reply cannot be taken for the next one's.
+before the next request, so that a late reply cannot be taken for the next one's; so is
+it after a request whose caller was cancelled while it waited for the reply.
+
+A motion command passes its device's gate (``gate``): called under the line's lock, just
+before the bytes are written, it raises to drop the command (``server.devices.base``).
 """
 
 from __future__ import annotations
@@ -124,14 +128,23 @@ class SerialLine:
         del self.tx_log[:-200]
 
     async def transact(
-        self, payload: bytes, read: Reader[T] | None, timeout: float | None = None
+        self,
+        payload: bytes,
+        read: Reader[T] | None,
+        timeout: float | None = None,
+        *,
+        gate: Callable[[], None] | None = None,
     ) -> T | None:
-        """Send ``payload`` and read one reply with ``read`` (None: a command with no reply)."""
+        """Send ``payload`` and read one reply with ``read`` (None: a command with no reply).
+
+        ``gate``: checked at the instant of writing; if it raises, nothing is written."""
         async with self._lock:
             if not self.connected:
                 raise DeviceDisconnected(f"{self.config.port} is not connected")
             if self._dirty:
                 await self._flush_input()
+            if gate is not None:
+                gate()  # no await between this check and the write
             self._send(payload)
             if read is None:
                 return None
@@ -150,6 +163,11 @@ class SerialLine:
                 raise
             except (OSError, serial.SerialException) as e:
                 raise DeviceDisconnected(f"read from {self.config.port} failed: {e}") from e
+            except BaseException:
+                # Cancelled while waiting: the reply still comes, and must not be read as
+                # the next request's (a cancelled grasp's ER taken for WH's answer).
+                self._dirty = True
+                raise
 
     def send_urgent(self, payload: bytes) -> None:
         """Write now, ahead of any request in flight (halts). Its reply is flushed later."""

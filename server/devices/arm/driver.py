@@ -8,9 +8,15 @@ would wait out the move and time out).
 
 Errors: a non-zero ``ER`` raises ``DeviceReportedError`` (the fault latches); ``reset()``
 sends ``RS`` to clear the unit's error state. The halt is the ``HL`` extension, written
-ahead of anything in flight; it leaves the unit in error state 1, which the driver clears
-with ``RS`` before its next motion (it knows the state is its own halt's). A move the halt
-cut short fails with ``DeviceReportedError``.
+ahead of anything in flight; it leaves the unit in error state 1, and nothing but an
+explicit reset (``reset``, or the controlled stop's ``_recover``, or homing) clears it: a
+motion command finding the halt uncleared is dropped, never sent after an ``RS`` of its
+own. A move the halt cut short returns ``interrupted`` with the pose where it stopped.
+
+A relative move (``DW``) is resolved to its absolute target under the exchange's lock, from
+the pose the previous exchange ended with, and that target is checked against the
+workspace there: two moves given at once are checked one after the other, never both
+against the same pose.
 """
 
 from __future__ import annotations
@@ -26,11 +32,12 @@ import numpy as np
 from server.devices.arm.base import ArmBase
 from server.devices.arm.config import ArmConfig
 from server.devices.arm.kinematics import in_workspace
-from server.devices.base import CommandResult
+from server.devices.base import CommandResult, Gate
 from server.devices.errors import (
     DeviceError,
     DeviceReportedError,
     LimitError,
+    MotionDropped,
     NotReady,
     ProtocolError,
 )
@@ -85,7 +92,7 @@ class MovemasterArm(ArmBase):
     async def _home(self) -> None:
         async with self._io:
             await self._clear_pending_error()
-            await self._send(b"NT")
+            await self._send(b"NT", self.homing_gate)
             await self._check_error(self.config.move_timeout_s, "NT (homing)")
             await self._send(f"SP {self.config.speed}".encode())
             await self._check_error(self.config.timeout_s, f"SP {self.config.speed}")
@@ -105,16 +112,25 @@ class MovemasterArm(ArmBase):
 
     async def reset(self) -> None:
         self._rs_pending = True
-        if self.connected and not self._io.locked():
+        if self.connected:
             # RS, then ER to prove the link: after a drop noticed only by a motion, the
             # device still counts as connected, and a reset must not skip the re-homing.
+            # It waits its turn: an exchange in flight ends soon (the halt cut it short,
+            # and whatever was queued behind it is dropped at the gate).
             try:
-                async with self._io:
-                    await self._clear_pending_error()
-                    await self._error_state()
-            except DeviceError:
+                async with asyncio.timeout(self.config.move_timeout_s + self.config.timeout_s):
+                    async with self._io:
+                        await self._clear_pending_error()
+                        await self._error_state()
+            except (DeviceError, TimeoutError):
                 await self._drop()
         await super().reset()
+
+    async def _recover(self) -> None:
+        async with self._io:
+            await self._clear_pending_error()
+            await self._check_error(self.config.timeout_s, "RS after a stop")
+            await self._where()
 
     def position(self) -> dict[str, Any]:
         return {**self.pose(), "jaw_mm": self._jaw_mm}
@@ -152,29 +168,31 @@ class MovemasterArm(ArmBase):
         sent = {k: round(float(v), 1) for k, v in requested.items()}
         self._check_workspace(sent)
         cmd = "MP " + ",".join(_fmt(v) for v in sent.values())
-        async with self.motion():
-            await self._exchange(cmd.encode(), target=sent)
-        return CommandResult(requested=requested, sent=sent)
+        async with self.motion() as gate, self._io:
+            interrupted = await self._exchange(cmd.encode(), gate, target=sent)
+        return self._result(requested, sent, interrupted)
 
     async def move_by(self, dx: float, dy: float, dz: float) -> CommandResult:
         requested = {"dx_mm": dx, "dy_mm": dy, "dz_mm": dz}
         sent = {k: round(float(v), 1) for k, v in requested.items()}
-        self.require_ready()
-        if self._pose is None:
-            raise NotReady(f"{self.name}: no reported pose yet to move from")
-        x, y, z, pitch, roll = self._pose
-        target = {
-            "x_mm": x + sent["dx_mm"],
-            "y_mm": y + sent["dy_mm"],
-            "z_mm": z + sent["dz_mm"],
-            "pitch_deg": pitch,
-            "roll_deg": roll,
-        }
-        self._check_workspace(target)
+        if not all(math.isfinite(v) for v in sent.values()):
+            raise LimitError(f"{self.name}: offsets must be finite numbers")
         cmd = "DW " + ",".join(_fmt(v) for v in sent.values())
-        async with self.motion():
-            await self._exchange(cmd.encode(), target=target)
-        return CommandResult(requested=requested, sent=sent)
+        async with self.motion() as gate, self._io:
+            # Resolved here, under the lock: the previous exchange has ended with its WH.
+            if self._pose is None:
+                raise NotReady(f"{self.name}: no reported pose yet to move from")
+            x, y, z, pitch, roll = self._pose
+            target = {
+                "x_mm": x + sent["dx_mm"],
+                "y_mm": y + sent["dy_mm"],
+                "z_mm": z + sent["dz_mm"],
+                "pitch_deg": pitch,
+                "roll_deg": roll,
+            }
+            self._check_workspace(target)
+            interrupted = await self._exchange(cmd.encode(), gate, target=target)
+        return self._result(requested, sent, interrupted)
 
     async def set_jaw(self, mm: float) -> CommandResult:
         top = self.config.geometry.jaw_max_mm
@@ -182,20 +200,31 @@ class MovemasterArm(ArmBase):
             raise LimitError(f"jaw opening {mm} is not a number")
         value = round(min(max(float(mm), 0.0), top), 1)
         clipped = ["jaw_mm"] if value != round(float(mm), 1) else []
-        async with self.motion():
-            await self._exchange(f"GW {_fmt(value)}".encode(), jaw=value)
-        return CommandResult(requested={"jaw_mm": mm}, sent={"jaw_mm": value}, clipped=clipped)
+        async with self.motion() as gate, self._io:
+            interrupted = await self._exchange(f"GW {_fmt(value)}".encode(), gate, jaw=value)
+        return self._result({"jaw_mm": mm}, {"jaw_mm": value}, interrupted, clipped)
 
     async def open_jaw(self) -> CommandResult:
         top = self.config.geometry.jaw_max_mm
-        async with self.motion():
-            await self._exchange(b"GO", jaw=top)
-        return CommandResult(requested={"jaw_mm": top}, sent={"jaw_mm": top})
+        async with self.motion() as gate, self._io:
+            interrupted = await self._exchange(b"GO", gate, jaw=top)
+        return self._result({"jaw_mm": top}, {"jaw_mm": top}, interrupted)
 
     async def close_jaw(self) -> CommandResult:
-        async with self.motion():
-            await self._exchange(b"GC", jaw=0.0)
-        return CommandResult(requested={"jaw_mm": 0.0}, sent={"jaw_mm": 0.0})
+        async with self.motion() as gate, self._io:
+            interrupted = await self._exchange(b"GC", gate, jaw=0.0)
+        return self._result({"jaw_mm": 0.0}, {"jaw_mm": 0.0}, interrupted)
+
+    def _result(
+        self,
+        requested: dict[str, float],
+        sent: dict[str, float],
+        interrupted: bool,
+        clipped: list[str] | None = None,
+    ) -> CommandResult:
+        return CommandResult(
+            requested, sent, clipped or [], interrupted=interrupted, reached=self.position()
+        )
 
     # -- the exchanges ------------------------------------------------------------------------
 
@@ -216,25 +245,32 @@ class MovemasterArm(ArmBase):
     async def _exchange(
         self,
         cmd: bytes,
+        gate: Gate,
         target: dict[str, float] | None = None,
         jaw: float | None = None,
-    ) -> None:
-        """Send a motion command, wait for it through ER, refresh the pose."""
-        async with self._io:
-            await self._clear_pending_error()
-            halts = self._halts
-            await self._send(cmd)
-            if jaw is not None:
-                self._jaw_mm = jaw  # commanded, whether or not an object stops the jaws
-            try:
-                await self._check_error(self.config.move_timeout_s, cmd.decode())
-            except DeviceReportedError as e:
-                if self._halts != halts:
-                    raise DeviceReportedError(f"{cmd.decode()} cut short by a halt") from e
+    ) -> bool:
+        """Send a motion command (``_io`` held), wait for it through ER, refresh the pose;
+        True if a halt cut it short."""
+        if self._rs_pending:
+            # The unit is still in its halt's error state; only a reset may clear it.
+            raise MotionDropped(f"{self.name}: command dropped: halted, not reset since")
+        halts = self._halts
+        await self._send(cmd, gate)
+        if jaw is not None:
+            self._jaw_mm = jaw  # commanded, whether or not an object stops the jaws
+        try:
+            await self._check_error(self.config.move_timeout_s, cmd.decode())
+        except DeviceReportedError:
+            if self._halts == halts:
                 raise
-            await self._where()
+            await self._where()  # stopped where the halt caught it
+            return True
+        await self._where()
+        if self._halts != halts:  # the halt came as the move ended
+            return True
         if target is not None:
             self._check_arrival(cmd, target)
+        return False
 
     def _check_arrival(self, cmd: bytes, target: dict[str, float]) -> None:
         # The unit does not acknowledge motion, so a command lost on the line (or
@@ -248,8 +284,8 @@ class MovemasterArm(ArmBase):
                 "target; the command was lost"
             )
 
-    async def _send(self, cmd: bytes) -> None:
-        await self.line.transact(cmd + b"\r", None)
+    async def _send(self, cmd: bytes, gate: Gate | None = None) -> None:
+        await self.line.transact(cmd + b"\r", None, gate=gate.check if gate else None)
 
     async def _clear_pending_error(self) -> None:
         if self._rs_pending:

@@ -9,6 +9,10 @@ takes effect during a move.
 
 A halt is sent ahead of any request in flight (``send_urgent``) and then once more in turn,
 which confirms the unit answers and stops a move whose command was already on the wire.
+
+Position commands pass the device's gate as they are written. An offset is resolved to an
+absolute target inside the motion lock: from the last commanded target while the unit is
+still moving toward it, else from the position read fresh.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from server.devices.base import CommandResult
+from server.devices.base import CommandResult, Gate
 from server.devices.errors import (
     DeviceDisconnected,
     DeviceReportedError,
@@ -61,15 +65,22 @@ class PanTiltUnit(PanTiltBase):
         self._pos: dict[str, int | None] = {"pan": None, "tilt": None}
         self._speeds: dict[str, int] = {"pan": 0, "tilt": 0}
         self._halts = 0  # counts halts, so that a move can tell one came in meanwhile
+        self._target: dict[str, int] | None = None  # the last commanded target, positions
 
     # -- talking to the unit ---------------------------------------------------------------
 
     async def _tx(
-        self, command: str, *, query: bool = False, timeout: float | None = None
+        self,
+        command: str,
+        *,
+        query: bool = False,
+        timeout: float | None = None,
+        gate: Gate | None = None,
     ) -> Reply:
         payload = (command + " ").encode("ascii")
         t = self.config.timeout_s if timeout is None else timeout
-        reply = await self.line.transact(payload, reply_reader(payload, query), t)
+        check = gate.check if gate is not None else None
+        reply = await self.line.transact(payload, reply_reader(payload, query), t, gate=check)
         assert reply is not None
         if not reply.ok:
             raise DeviceReportedError(f"{self.name}: {command!r} refused: ! {reply.text}")
@@ -139,8 +150,9 @@ class PanTiltUnit(PanTiltBase):
         await self.line.close()
 
     async def _home(self) -> None:
+        self._target = None
         if self.config.reset_on_home:
-            await self._tx("R", timeout=RESET_TIMEOUT_S)
+            await self._tx("R", timeout=RESET_TIMEOUT_S, gate=self.homing_gate)
         await self._refresh()
 
     async def _poll(self) -> bool:
@@ -148,6 +160,7 @@ class PanTiltUnit(PanTiltBase):
 
     async def _halt(self) -> None:
         self._halts += 1
+        self._target = None
         self.line.send_urgent(b"H ")
         await self._tx("H")
 
@@ -190,23 +203,29 @@ class PanTiltUnit(PanTiltBase):
 
     async def move_to(self, pan_rad: float, tilt_rad: float, *, wait: bool = True) -> CommandResult:
         _require_finite(pan_rad=pan_rad, tilt_rad=tilt_rad)
-        async with self.motion():
-            return await self._move({"pan": pan_rad, "tilt": tilt_rad}, wait)
+        async with self.motion() as gate:
+            return await self._move({"pan": pan_rad, "tilt": tilt_rad}, wait, gate)
 
     async def move_by(
         self, dpan_rad: float, dtilt_rad: float, *, wait: bool = True
     ) -> CommandResult:
-        """Offsets from where the unit is now (read fresh, not the last poll); the result's
-        ``requested`` holds the absolute targets they make."""
+        """Offsets from the last commanded target while the unit still moves toward it, else
+        from where it is now (read fresh, not the last poll); the result's ``requested``
+        holds the absolute targets they make."""
         _require_finite(dpan_rad=dpan_rad, dtilt_rad=dtilt_rad)
-        async with self.motion():
-            await self._refresh()
-            pan, tilt = self.angles()
-            return await self._move({"pan": pan + dpan_rad, "tilt": tilt + dtilt_rad}, wait)
+        async with self.motion() as gate:
+            moving = await self._refresh()
+            f = self.facts
+            if moving and self._target is not None and f is not None:
+                pan = self._target["pan"] * f.resolution_rad["pan"]
+                tilt = self._target["tilt"] * f.resolution_rad["tilt"]
+            else:
+                pan, tilt = self.angles()
+            return await self._move({"pan": pan + dpan_rad, "tilt": tilt + dtilt_rad}, wait, gate)
 
     # -- motion -------------------------------------------------------------------------------
 
-    async def _move(self, target_rad: dict[str, float], wait: bool) -> CommandResult:
+    async def _move(self, target_rad: dict[str, float], wait: bool, gate: Gate) -> CommandResult:
         f = self.facts
         if f is None:
             raise DeviceDisconnected(f"{self.name} has not been connected")
@@ -220,17 +239,23 @@ class PanTiltUnit(PanTiltBase):
             targets[axis] = min(max(p, low), high)
         start = {a: self._pos[a] for a in AXES}
         halts = self._halts
+        self._target = dict(targets)
         for axis, ch in zip(AXES, "PT", strict=True):
-            await self._tx(f"{ch}P{targets[axis]}")
+            await self._tx(f"{ch}P{targets[axis]}", gate=gate)
             if self._halts != halts:
                 await self._tx("H")  # the move may have started after the halt: stop it
                 break
         if wait:
             await self._wait_stopped(self._move_budget(start, targets))
+        interrupted = self._halts != halts
+        if interrupted:
+            self._target = None  # stopped short: the next offset starts from the position
         return CommandResult(
             requested={f"{a}_rad": target_rad[a] for a in AXES},
             sent={f"{a}_rad": targets[a] * f.resolution_rad[a] for a in AXES},
             clipped=clipped,
+            interrupted=interrupted,
+            reached=self.position(),
         )
 
     def _move_budget(self, start: dict[str, int | None], targets: dict[str, int]) -> float:

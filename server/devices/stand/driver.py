@@ -17,6 +17,9 @@ How the protocol is used (one reply character per command, ``0`` the handshake):
 - halt: the break character 0xFD, sent ahead of the move in flight. That move then replies
   ``F``; after our own halt this is "stopped as asked", the move returns normally and the
   caller reads ``position()``. A halt also cancels a move that has not been sent yet.
+- every move passes the device's gate as it is written; a relative move is resolved from
+  the position read under the motion lock, so moves given at once are clipped one after
+  the other, never all from the same start.
 - a known error code raises ``DeviceReportedError`` with its meaning (``2`` and ``R`` also
   mark the stand unhomed, so that a reset re-references it); any other reply
   ``ProtocolError``; no reply ``DeviceTimeout``.
@@ -29,7 +32,7 @@ import logging
 import math
 import re
 
-from server.devices.base import CommandResult
+from server.devices.base import CommandResult, Gate
 from server.devices.errors import DeviceReportedError, LimitError, ProtocolError
 from server.devices.events import EventBus
 from server.devices.serial_line import Reader, SerialLine, read_exactly
@@ -132,7 +135,7 @@ class IselStand(StandBase):
         targets, or ``A`` by relative steps (``requested`` and ``sent`` are then deltas)."""
         sent: dict[str, float] = {}
         clipped: list[str] = []
-        async with self.motion():
+        async with self.motion() as gate:
             gen = self._halt_gen
             current = await self._read_position()
             steps = [0, 0, 0] if relative else list(current)
@@ -145,8 +148,10 @@ class IselStand(StandBase):
                         clipped.append(name)
                     steps[i] = round(mm * STEPS_PER_MM) - (current[i] if relative else 0)
                     sent[name] = steps[i] / STEPS_PER_MM
-            await self._move("A" if relative else "M", steps, gen)
-        return CommandResult(requested, sent, clipped)
+            interrupted = await self._move("A" if relative else "M", steps, gen, gate)
+        return CommandResult(
+            requested, sent, clipped, interrupted=interrupted, reached=self.position()
+        )
 
     # -- Device --------------------------------------------------------------------------------
 
@@ -164,7 +169,7 @@ class IselStand(StandBase):
         await self._command(f"@0d{v},{v},{v}", self.config.timeout_s)
         # z, x and y run one after another, each at most its whole travel.
         worst = sum(self.config.travel_mm) / self.config.reference_speed_mm_s
-        await self._command("@0R7", 1.5 * worst + self.config.timeout_s)
+        await self._command("@0R7", 1.5 * worst + self.config.timeout_s, self.homing_gate)
         await self._read_position()
 
     async def _poll(self) -> bool:
@@ -192,8 +197,13 @@ class IselStand(StandBase):
     def _speed(mm_s: float) -> int:
         return round(mm_s * STEPS_PER_MM)
 
-    async def _transact(self, command: str, timeout: float, reader: Reader[bytes]) -> bytes:
-        reply = await self.line.transact(command.encode("ascii") + b"\r", reader, timeout)
+    async def _transact(
+        self, command: str, timeout: float, reader: Reader[bytes], gate: Gate | None = None
+    ) -> bytes:
+        check = gate.check if gate is not None else None
+        reply = await self.line.transact(
+            command.encode("ascii") + b"\r", reader, timeout, gate=check
+        )
         assert reply is not None
         return reply
 
@@ -207,8 +217,9 @@ class IselStand(StandBase):
             f"{self.name}: {command} answered {reply.decode('latin-1')!r} ({meaning})"
         )
 
-    async def _command(self, command: str, timeout: float) -> None:
-        self._check(command, await self._transact(command, timeout, _handshake_reader()))
+    async def _command(self, command: str, timeout: float, gate: Gate | None = None) -> None:
+        reply = await self._transact(command, timeout, _handshake_reader(), gate)
+        self._check(command, reply)
 
     async def _read_position(self) -> list[int]:
         reply = await self._transact("@0P", self.config.timeout_s, _position_reader())
@@ -216,15 +227,15 @@ class IselStand(StandBase):
         self._steps = [_from_24bit(reply[1 + 6 * i : 7 + 6 * i]) for i in range(3)]
         return list(self._steps)
 
-    async def _move(self, letter: str, steps: list[int], gen: int) -> None:
-        if self._halt_gen != gen:
-            log.info("device=%s move cancelled by a halt before it was sent", self.name)
-            return
+    async def _move(self, letter: str, steps: list[int], gen: int, gate: Gate) -> bool:
+        """Send one move and wait for its handshake; True if a halt cut it short."""
         v = self._speed(self.config.speed_mm_s)
         command = f"@0{letter}" + ",".join(f"{s},{v}" for s in steps)
-        reply = await self._transact(command, self.config.move_timeout_s, _handshake_reader())
-        if reply == STOPPED and self._halt_gen != gen:
+        reply = await self._transact(command, self.config.move_timeout_s, _handshake_reader(), gate)
+        interrupted = reply == STOPPED and self._halt_gen != gen
+        if interrupted:
             log.info("device=%s move stopped by a halt", self.name)
         else:
             self._check(command, reply)
         await self._read_position()
+        return interrupted
