@@ -58,9 +58,11 @@ async def test_jog_every_device_with_command_results(call, rig) -> None:
     assert status == 200
 
     status, r = await call("ptu.move_by", {"side": "left", "pan_deg": 0.5})
-    assert status == 200 and set(r) == {"requested", "sent", "clipped"} and r["clipped"] == []
+    assert status == 200 and r["clipped"] == [] and r["interrupted"] is False
+    assert set(r) == {"requested", "sent", "clipped", "interrupted", "reached"}
     pan = sup.devices["ptu_left"].position()["pan_deg"]
     assert abs(pan - r["sent"]["pan_deg"]) < 0.06  # one position is 0.0514°
+    assert r["reached"]["pan_deg"] == pytest.approx(pan)
     # Beyond the unit's ±159°: clipped by the driver, the result says so.
     status, r = await call("ptu.move_to", {"side": "right", "pan_deg": 200.0, "tilt_deg": 0.0})
     assert status == 200 and r["clipped"] == ["pan_deg"] and r["sent"]["pan_deg"] < 159.1

@@ -217,6 +217,9 @@ class GraspLoop:
         self.listener = listener
         self.fault_reason: str | None = None
         """Set before cancelling for a fault, so the outcome says faulted, not cancelled."""
+        self.cancel_requested = False
+        """Set when a cancel begins: a command dropped at its gate from then on is the
+        cancel's doing, not a fault."""
 
     def _emit(self, kind: str, data: dict[str, Any]) -> None:
         if self.listener is not None:
@@ -249,13 +252,13 @@ class GraspLoop:
         except GraspError as e:
             record.outcome, record.reason = e.outcome, e.reason
         except asyncio.CancelledError:
-            if self.fault_reason is not None:
-                record.outcome, record.reason = Outcome.FAULTED, self.fault_reason
-            else:
-                record.outcome, record.reason = Outcome.CANCELLED, "cancelled"
+            record.outcome, record.reason = self._cancelled()
             raise
         except (DeviceError, NotReady) as e:
-            record.outcome, record.reason = Outcome.FAULTED, str(e)
+            if self.cancel_requested:
+                record.outcome, record.reason = self._cancelled()
+            else:
+                record.outcome, record.reason = Outcome.FAULTED, str(e)
         finally:
             self.vergence.release()
             record.state = "done"
@@ -263,6 +266,11 @@ class GraspLoop:
             self._emit("grasp_outcome", record.as_dict())
             log.info("grasp=%s outcome=%s reason=%s", record.id, record.outcome, record.reason)
         return record
+
+    def _cancelled(self) -> tuple[Outcome, str]:
+        if self.fault_reason is not None:
+            return Outcome.FAULTED, self.fault_reason
+        return Outcome.CANCELLED, "cancelled"
 
     async def _move_by(self, cmd: np.ndarray) -> None:
         try:

@@ -3,6 +3,11 @@
 It builds the loops of ``server.control.loops`` on the supervisor's devices, so the daemon
 grasps through the very same drivers and controllers as the experiment harness. A device
 fault (or an emergency stop) during a grasp cancels it with the outcome ``faulted``.
+
+Ownership: a grasp takes every moving device for its whole run (``MotionOwners``), so an
+operator jog during it is refused (409), and a grasp asked for while jogs are in flight is
+refused too; the vergence loop moves the heads in its own (weak) name and yields them to
+either. A cancel stops the grasp's devices and leaves them ready, never faulted.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ from server.devices.arm.base import ArmBase
 from server.devices.camera.base import CameraBase
 from server.devices.errors import NotReady
 from server.devices.events import DeviceState, StateEvent
+from server.devices.ownership import GRASP, VERGENCE, DeviceBusy, current_owner
 from server.devices.ptu.base import PanTiltBase
 from server.pipeline.estimator import Estimator
 
@@ -125,6 +131,7 @@ class ControlService:
             raise NotReady("devices not ready: " + ", ".join(bad))
 
     async def _run_vergence(self) -> None:
+        current_owner.set(VERGENCE)  # this task's moves, in the loop's own (weak) name
         while not self.supervisor.devices:
             await asyncio.sleep(0.1)
         await self.vergence.run()
@@ -165,24 +172,39 @@ class ControlService:
         if estimator is None and method not in ALL_METHODS:
             raise ValueError(f"method must be one of {', '.join(ALL_METHODS)}")
         self.require_ready()
-        loop = GraspLoop(
-            self.handles(), self.vergence, self.params(), method,
-            listener=self._emit, estimator=estimator,
-        )  # fmt: skip
+        movers = [d.name for d in self.supervisor.movers]
+        try:
+            self.supervisor.owners.acquire(GRASP, movers)
+        except DeviceBusy as e:
+            raise DeviceBusy(f"operator commands are in flight ({e}): wait for them") from e
+        try:
+            loop = self._new_loop(method, estimator)
+        except BaseException:
+            self.supervisor.owners.release(GRASP, movers)
+            raise
         record = GraspRecord()
         self._grasps[record.id] = record
         while len(self._grasps) > KEEP_GRASPS:
             self._grasps.popitem(last=False)
         self._current, self._loop = record, loop
-        self._task = asyncio.create_task(self._run(loop, record), name=f"grasp-{record.id}")
+        self._task = asyncio.create_task(self._run(loop, record, movers), name=f"grasp-{record.id}")
         self._emit("grasp_started", {"id": record.id, "method": method})
         log.info("grasp=%s event=started method=%s", record.id, method)
         return record
 
-    @staticmethod
-    async def _run(loop: GraspLoop, record: GraspRecord) -> GraspRecord:
-        with contextlib.suppress(asyncio.CancelledError):
-            await loop.run(record)
+    def _new_loop(self, method: str, estimator: Estimator | None) -> GraspLoop:
+        return GraspLoop(
+            self.handles(), self.vergence, self.params(), method,
+            listener=self._emit, estimator=estimator,
+        )  # fmt: skip
+
+    async def _run(self, loop: GraspLoop, record: GraspRecord, movers: list[str]) -> GraspRecord:
+        current_owner.set(GRASP)  # this task's moves are the grasp's
+        try:
+            with contextlib.suppress(asyncio.CancelledError):
+                await loop.run(record)
+        finally:
+            self.supervisor.owners.release(GRASP, movers)
         return record
 
     async def wait(self, grasp_id: str | None = None) -> GraspRecord | None:
@@ -193,13 +215,27 @@ class ControlService:
         return self._grasps.get(grasp_id) if grasp_id else self._current
 
     async def cancel(self, reason: str | None = None) -> bool:
-        """Cancel the running grasp (``reason``: a fault, for the outcome); False if none."""
-        task = self._task
-        if task is None or task.done():
+        """Cancel the running grasp; False if none. ``reason``: a fault or an e-stop (the
+        outcome says faulted; the supervisor has halted and latched the devices). Without
+        one it is the operator's cancel: the grasp's devices are stopped where they are,
+        their halt cleared, and left ready."""
+        task, loop = self._task, self._loop
+        if task is None or task.done() or loop is None:
             return False
-        self._cancel(reason)
+        loop.fault_reason = reason
+        loop.cancel_requested = True
+        devices = [self.supervisor.devices[n] for n in ("arm", "ptu_left", "ptu_right")
+                   if n in self.supervisor.devices]  # fmt: skip
+        if reason is None:
+            await asyncio.gather(*(d.halt() for d in devices))
+        # The command in flight ends (cut short) before the task is cancelled, so that no
+        # reply is left unread on a line; what the task sends next is dropped at the gate.
+        await asyncio.gather(*(d.quiesce() for d in devices))
+        task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await task
+        if reason is None:
+            await asyncio.gather(*(d.recover() for d in devices))
         return True
 
     def _cancel(self, reason: str | None) -> None:

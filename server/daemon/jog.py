@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import logging
 import math
 from typing import Any
@@ -38,7 +39,9 @@ def _degrees(result: CommandResult) -> CommandResult:
         return {k.removesuffix("_rad") + "_deg": math.degrees(v) for k, v in values.items()}
 
     clipped = [c.removesuffix("_rad") + "_deg" for c in result.clipped]
-    return CommandResult(conv(result.requested), conv(result.sent), clipped)
+    return dataclasses.replace(
+        result, requested=conv(result.requested), sent=conv(result.sent), clipped=clipped
+    )
 
 
 class Operator:
