@@ -324,3 +324,22 @@ async def test_a_wrong_body_never_crashes_the_daemon(api, rig) -> None:
         assert resp.status in (400, 422), body
     assert (await api.get("/api/v1/state")).status == 200
     assert not any(d.fault for d in sup.devices.values()) and not sup.estopped
+
+
+@pytest.mark.parametrize("method", ["broyden", "oracle"])
+async def test_every_method_of_the_tables_can_be_asked_for(call, rig, method: str) -> None:
+    sup, ctl = rig
+    status, started = await call("grasp.start", {"method": method})
+    assert status == call.ok("grasp.start") and started["method"] == method, started
+    record = await asyncio.wait_for(ctl.wait(started["id"]), 60)
+    assert record is not None and record.outcome is not None
+    assert ctl.grasp(started["id"]).repetitions, record.reason  # it ran its loop
+
+
+async def test_the_oracle_is_refused_without_a_simulated_rig(call, rig, monkeypatch) -> None:
+    sup, _ = rig
+    monkeypatch.setattr(sup, "rig", None)  # as on real hardware: no truth to read
+    status, body = await call("grasp.start", {"method": "oracle"})
+    assert status == 409 and error_code(body) == "not_simulated", body
+    status, body = await call("grasp.start", {"method": "telepathy"})
+    assert status == 422 and error_code(body) == "invalid_value", body

@@ -5,11 +5,15 @@ from __future__ import annotations
 from typing import Any
 
 from server.api.context import Context
-from server.api.errors import not_found
+from server.api.errors import ApiError, not_found
 from server.api.registry import Endpoint, Param
-from server.control.loops import GraspRecord
+from server.control.loops import ALL_METHODS, GraspRecord
 from server.daemon.jog import OperatorBusy
-from server.pipeline.estimator import METHODS
+from server.pipeline.estimator import Estimator
+from server.sim.oracle import OracleEstimator
+
+GRASP_METHODS = (*ALL_METHODS, "oracle")
+"""Every estimate the README's tables compare; the oracle reads the simulator's truth."""
 
 GRASP_ID = Param("id", "string", "The grasp's id, as POST grasp returned it.", in_path=True)
 
@@ -24,7 +28,15 @@ async def start_grasp(ctx: Context, params: dict[str, Any]) -> Any:
     if ctx.api.operator.homing:
         raise OperatorBusy("homing is under way")
     method = params.get("method") or ctx.api.control.config.grasp_method
-    record = ctx.api.control.start_grasp(method)
+    estimator: Estimator | None = None
+    if method == "oracle":
+        rig = ctx.api.supervisor.rig
+        if rig is None:
+            raise ApiError(
+                409, "not_simulated", "the oracle reads the simulator's truth: simulated rig only"
+            )
+        estimator = OracleEstimator(rig)
+    record = ctx.api.control.start_grasp(method, estimator=estimator)
     return {"id": record.id, "state": record.state, "method": method}
 
 
@@ -52,7 +64,8 @@ ENDPOINTS = [
     Endpoint(
         "grasp.start", start_grasp, "POST", "grasp",
         params=(Param("method", "string", "How the reach is estimated (default: the "
-                      "config's [control] grasp_method).", choices=tuple(METHODS)),),
+                      "config's [control] grasp_method; oracle: simulated rig only).",
+                      choices=GRASP_METHODS),),
         mutates=True, status=202, errors=(409, 503),
         summary="Start a grasp; poll GET grasp/{id} (or subscribe to 'grasp') for its end.",
     ),
