@@ -81,7 +81,33 @@ def _add_serve(sub: Subparsers[argparse.ArgumentParser], common: argparse.Argume
     p.add_argument(
         "--record-all", action="store_true", help="with --record: everything, in one file"
     )
+    p.add_argument(
+        "--time-scale",
+        type=float,
+        metavar="X",
+        help="simulated rig: device time per wall second (1 real speed, 0 instantaneous)",
+    )
     p.set_defaults(func=_serve)
+
+
+def _port_taken(host: str, port: int) -> bool:
+    """Whether ``host:port`` cannot be bound now (asked before anything starts, so that a
+    second daemon says so in one line instead of after its whole start-up)."""
+    import errno
+    import socket
+
+    try:
+        infos = socket.getaddrinfo(host or None, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+    except OSError:
+        return False  # a bad name: the real bind reports it
+    for family, kind, proto, _, addr in infos[:1]:
+        with socket.socket(family, kind, proto) as sock:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as aiohttp binds
+            try:
+                sock.bind(addr)
+            except OSError as e:
+                return e.errno == errno.EADDRINUSE
+    return False
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -107,6 +133,11 @@ def _serve(args: argparse.Namespace) -> int:
         config.recording.directory = args.record
     if args.record_all:
         config.recording.mode = "all"
+    if args.time_scale is not None:
+        if not (args.time_scale >= 0 and args.time_scale < float("inf")):
+            print("graspd: --time-scale must be a finite number >= 0", file=sys.stderr)
+            return 2
+        config.rig.time_scale = args.time_scale
     # The token: --token, else GRASPD_TOKEN, else the config's; an empty one is none.
     server.token = args.token or os.environ.get("GRASPD_TOKEN") or server.token or None
     try:
@@ -117,6 +148,12 @@ def _serve(args: argparse.Namespace) -> int:
         print(
             f"graspd: refusing to bind {server.host!r} without a token: whoever reaches it could"
             " move the robot. Set [server] token in the config, --token or GRASPD_TOKEN.",
+            file=sys.stderr,
+        )
+        return 2
+    if server.port and _port_taken(server.host, server.port):
+        print(
+            f"graspd: port {server.port} is taken, perhaps by another graspd; use --port",
             file=sys.stderr,
         )
         return 2

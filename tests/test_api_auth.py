@@ -190,7 +190,7 @@ def _until_up(proc: subprocess.Popen[str], port: int) -> None:
 def test_serve_has_a_token_always(tmp_path, source) -> None:
     port = _free_port()
     env = {"GRASPD_TOKEN": "from-env"} if source == "environment" else None
-    proc = _serve(tmp_path, "--port", str(port), env=env)
+    proc = _serve(tmp_path, "--port", str(port), "--time-scale", "0.5", env=env)
     try:
         if source == "generated":
             assert proc.stdout is not None
@@ -204,7 +204,9 @@ def test_serve_has_a_token_always(tmp_path, source) -> None:
         assert _post(port, "grasp/cancel", None) == 401
         assert _post(port, "grasp/cancel", token) == 200
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/v1/config", timeout=5) as r:
-            assert json.loads(r.read())["server"]["token"] == "<redacted>"
+            config = json.loads(r.read())
+        assert config["server"]["token"] == "<redacted>"
+        assert config["rig"]["time_scale"] == 0.5  # --time-scale reached the embedded rig
         proc.send_signal(signal.SIGTERM)
         _, stderr = proc.communicate(timeout=30)
         assert proc.returncode == 0, stderr
@@ -214,3 +216,23 @@ def test_serve_has_a_token_always(tmp_path, source) -> None:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
+
+
+def test_serve_on_a_taken_port_says_so_in_one_line_and_prints_no_token(tmp_path) -> None:
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        proc = _serve(tmp_path, "--port", str(port))
+        stdout, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 2
+    assert stderr.strip().splitlines() == [
+        f"graspd: port {port} is taken, perhaps by another graspd; use --port"
+    ]
+    assert "token" not in stdout.lower()
+
+
+def test_serve_refuses_a_bad_time_scale(tmp_path) -> None:
+    proc = _serve(tmp_path, "--time-scale", "-1")
+    _, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 2 and "--time-scale" in stderr

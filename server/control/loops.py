@@ -264,7 +264,14 @@ class GraspLoop:
             record.state = "done"
             record.ended = time.time()
             self._emit("grasp_outcome", record.as_dict())
-            log.info("grasp=%s outcome=%s reason=%s", record.id, record.outcome, record.reason)
+            err = record.final_error_mm
+            log.info(
+                "grasp=%s method=%s outcome=%s repetitions=%d took_s=%.1f final_error_mm=%s "
+                "reason=%r",
+                record.id, self.estimator.method, record.outcome, len(record.repetitions),
+                record.ended - record.started,
+                None if err is None else [round(e, 2) for e in err], record.reason,
+            )  # fmt: skip
         return record
 
     def _cancelled(self) -> tuple[Outcome, str]:

@@ -189,7 +189,7 @@ class ControlService:
         self._current, self._loop = record, loop
         self._task = asyncio.create_task(self._run(loop, record, movers), name=f"grasp-{record.id}")
         self._emit("grasp_started", {"id": record.id, "method": method})
-        log.info("grasp=%s event=started method=%s", record.id, method)
+        log.debug("grasp=%s event=started method=%s", record.id, method)
         return record
 
     def _new_loop(self, method: str, estimator: Estimator | None) -> GraspLoop:

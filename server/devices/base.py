@@ -277,7 +277,10 @@ class Device(ABC):
         if state == self.state:
             return
         prev, self.state = self.state, state
-        log.info("device=%s state=%s previous=%s", self.name, state.value, prev.value)
+        # Ready/moving flips with every command: debug, or the log is all state changes.
+        # Faults are logged at error by latch(); connections and homing still show here.
+        level = logging.INFO if DeviceState.MOVING not in (state, prev) else logging.DEBUG
+        log.log(level, "device=%s state=%s previous=%s", self.name, state.value, prev.value)
         self.bus.publish(StateEvent(self.name, state, prev, self.fault))
 
     async def _run(self) -> None:
