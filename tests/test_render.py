@@ -163,3 +163,20 @@ def test_render_time_is_printed_not_asserted(capsys) -> None:
     with capsys.disabled():
         print(f"\nrender: {ms:.2f} ms per 768x576 frame (one core)")
     assert ms > 0
+
+
+def test_frame_noise_is_a_function_of_the_scene_not_of_frames_rendered_before() -> None:
+    # A trial at device time 0 renders as many frames as wall time allows: the frame a look
+    # takes must not depend on how many came before it.
+    from server.sim.rig import SimRig
+
+    a, b = SimRig(seed=3), SimRig(seed=3)
+    for _ in range(5):
+        a.render("left")  # a still scene: each frame differs (no frozen camera) ...
+    still = [a.render("left")[0] for _ in range(2)]
+    assert not np.array_equal(*still)
+    a.place_object(310.0, 5.0, 40.0)
+    b.place_object(310.0, 5.0, 40.0)
+    # ... and the first frame of a new scene is the same however many went before.
+    assert np.array_equal(a.render("left")[0], b.render("left")[0])
+    assert np.array_equal(a.render("left")[0], b.render("left")[0])

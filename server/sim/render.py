@@ -5,12 +5,13 @@ twice the resolution and area-averaged down, so that edges are sub-pixel exact (
 polygon fill, with or without its anti-aliasing, grows a shape by half a pixel or more on
 every side, which would bias every length the controller measures); then uneven light (a
 fixed gain map per camera: vignetting and a lamp gradient), slight blur and sensor noise
-from a pre-drawn bank. Lens distortion is applied to every vertex; edges are subdivided so
-that long edges bend.
+from a pre-drawn bank (at an offset drawn from the scene shown, see ``_noise_offset``). Lens
+distortion is applied to every vertex; edges are subdivided so that long edges bend.
 """
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import cv2
@@ -108,8 +109,10 @@ class Renderer:
         bank = rng.normal(0.0, imaging.noise_sigma, (height + pad, width + pad))
         self._noise_pos = np.clip(bank, 0, 255).astype(np.uint8)
         self._noise_neg = np.clip(-bank, 0, 255).astype(np.uint8)
-        self._rng = rng
         self._pad = pad
+        self._seed = seed
+        self._last_scene: bytes | None = None
+        self._repeats = 0
 
     # -- projection ------------------------------------------------------------------------
 
@@ -188,8 +191,39 @@ class Renderer:
         if self.imaging.blur_sigma > 0:
             img = cv2.GaussianBlur(img, (5, 5), self.imaging.blur_sigma)
         if noise:
-            dy, dx = self._rng.integers(0, self._pad, 2)
+            dy, dx = self._noise_offset(cam, solids)
             h, w = self.height, self.width
             img = cv2.add(img, self._noise_pos[dy : dy + h, dx : dx + w])
             img = cv2.subtract(img, self._noise_neg[dy : dy + h, dx : dx + w])
         return img, lab
+
+    def _noise_offset(self, cam: Camera, solids: list[Solid]) -> tuple[int, int]:
+        """Where in the bank this frame's noise starts: a function of the camera's seed, the
+        scene shown and how many frames in a row have shown it.
+
+        Not of how many frames were rendered before: at device time 0 that count depends on
+        wall time, and with it the noise of the frame a look takes, so a trial would not be a
+        function of its seed. The run count keeps a still scene's frames different (identical
+        frames are a frozen camera).
+        """
+        key = _scene_key(cam, solids)
+        self._repeats = self._repeats + 1 if key == self._last_scene else 0
+        self._last_scene = key
+        rng = np.random.default_rng([self._seed, int.from_bytes(key, "little"), self._repeats])
+        dy, dx = rng.integers(0, self._pad, 2)
+        return int(dy), int(dx)
+
+
+def _scene_key(cam: Camera, solids: list[Solid]) -> bytes:
+    """A digest of what a frame shows: the camera's pose and every solid's geometry."""
+    h = hashlib.blake2b(digest_size=8)
+    h.update(np.ascontiguousarray(cam.pose.rotation, np.float64).tobytes())
+    h.update(np.ascontiguousarray(cam.pose.centre, np.float64).tobytes())
+    for s in solids:
+        for face in s.faces:
+            h.update(np.ascontiguousarray(face, np.float64).tobytes())
+        if s.cylinder is not None:
+            base, radius, height = s.cylinder
+            h.update(np.ascontiguousarray(base, np.float64).tobytes())
+            h.update(np.array([radius, height], np.float64).tobytes())
+    return h.digest()
