@@ -35,7 +35,17 @@ def add_experiment_parser(sub: Subparsers[argparse.ArgumentParser], parents: lis
         k.add_argument("--scenario", metavar="FILE", help="TOML overriding ranges and protocol")
         k.add_argument("--json", metavar="PATH", help="write summary and every trial here")
         k.add_argument("--plot", metavar="DIR", help="write approach curves (PNG) here")
-        k.add_argument("--workers", type=int, default=1, metavar="K")
+        k.add_argument("--workers", type=int, default=1, metavar="K", help="local worker processes")
+        k.add_argument(
+            "--scheduler",
+            metavar="tcp://HOST:PORT",
+            help="run the trials on this Dask cluster's workers instead",
+        )
+        k.add_argument(
+            "--resume",
+            action="store_true",
+            help="with --json: keep the trials the file already holds, run only the rest",
+        )
         if name == "disturbance":
             k.add_argument(
                 "--kinds", default="all", help="comma-separated disturbances, or all (default)"
@@ -55,13 +65,28 @@ def _methods(text: str) -> list[str]:
 
 def main_experiment(args: argparse.Namespace) -> int:
     from server.daemon.config import ConfigError, load_dataclass
-    from server.experiments.report import plot_curves, summarise, table, write_json
-    from server.experiments.runner import Job, run_jobs
-    from server.experiments.scenario import Scenario, trials
+    from server.experiments.cluster import check_address
+    from server.experiments.scenario import Scenario
     from server.experiments.trial import DISTURBANCES
 
     if args.trials_per_range < 1 or args.workers < 1:
         print("graspd: --trials-per-range and --workers must be at least 1", file=sys.stderr)
+        return 2
+    if args.scheduler is not None:
+        if args.workers != 1:
+            print(
+                "graspd: --workers is for local runs; a cluster has its own (give one of"
+                " --workers and --scheduler)",
+                file=sys.stderr,
+            )
+            return 2
+        try:
+            check_address(args.scheduler)
+        except ValueError as e:
+            print(f"graspd: {e}", file=sys.stderr)
+            return 2
+    if args.resume and not args.json:
+        print("graspd: --resume needs --json PATH (the sweep's partial JSON)", file=sys.stderr)
         return 2
     try:
         scenario = load_dataclass(Scenario, args.scenario) if args.scenario else Scenario()
@@ -78,36 +103,86 @@ def main_experiment(args: argparse.Namespace) -> int:
                 f"graspd: unknown disturbance(s) {bad}; choose from {DISTURBANCES}", file=sys.stderr
             )
             return 2
+    return _sweep(args, scenario, methods, kinds)
+
+
+def _sweep(
+    args: argparse.Namespace, scenario: Any, methods: list[str], kinds: list[str | None]
+) -> int:
+    from server.experiments.cluster import ClusterError, iter_dask
+    from server.experiments.report import plot_curves, summarise, table
+    from server.experiments.runner import Job, iter_local
+    from server.experiments.scenario import trials
+    from server.experiments.sweep import (
+        SweepFile,
+        SweepFileError,
+        job_key,
+        load_partial,
+        scenario_digest,
+    )
+    from server.experiments.trial import TrialResult
+
     specs = trials(scenario, args.trials_per_range, args.seed)
     jobs = [Job(s, m, k, scenario.protocol) for k in kinds for s in specs for m in methods]
-    done = 0
-    t0 = time.monotonic()
-
-    def progress(_: object) -> None:
-        nonlocal done
-        done += 1
-        if done % 50 == 0 or done == len(jobs):
-            rate = done / max(time.monotonic() - t0, 1e-9)
-            print(f"{done}/{len(jobs)} trials, {rate:.1f}/s", file=sys.stderr, flush=True)
-
-    results = run_jobs(jobs, args.workers, progress)
+    digest = scenario_digest(scenario)
+    results: list[TrialResult | None] = [None] * len(jobs)
+    if args.resume:
+        try:
+            earlier = load_partial(Path(args.json))
+        except SweepFileError as e:
+            print(f"graspd: {e}", file=sys.stderr)
+            return 2
+        for i, job in enumerate(jobs):
+            results[i] = earlier.get(job_key(job, digest))
+        kept = sum(r is not None for r in results)
+        print(f"resuming: {kept} of {len(jobs)} trials from {args.json}", file=sys.stderr)
+    meta = {
+        "experiment": args.experiment,
+        "trials_per_range": args.trials_per_range,
+        "seed": args.seed,
+        "methods": methods,
+        "workers": args.workers,
+        "scheduler": args.scheduler,
+        "scenario": args.scenario,
+    }
+    out = SweepFile(Path(args.json), meta, digest, len(jobs)) if args.json else None
+    for r in results:
+        if r is not None and out is not None:
+            out.add(r)
+    todo = [i for i, r in enumerate(results) if r is None]
+    todo_jobs = [jobs[i] for i in todo]
+    done, t0 = len(jobs) - len(todo), time.monotonic()
+    last_report = t0
+    try:
+        stream = (
+            iter_dask(todo_jobs, args.scheduler)
+            if args.scheduler
+            else iter_local(todo_jobs, args.workers)
+        )
+        for k, r in stream:
+            results[todo[k]] = r
+            done += 1
+            if out is not None:
+                out.add(r)
+            now = time.monotonic()
+            if done == len(jobs) or done % 50 == 0 or now - last_report >= 5.0:
+                last_report = now
+                rate = (done - len(jobs) + len(todo)) / max(now - t0, 1e-9)
+                print(f"{done}/{len(jobs)} trials, {rate:.1f}/s", file=sys.stderr, flush=True)
+    except ClusterError as e:
+        print(f"graspd: {e}", file=sys.stderr)
+        return 1
     wall = time.monotonic() - t0
-    summary = summarise(results)
+    finished = [r for r in results if r is not None]
+    summary = summarise(finished)
     title = "Table 1" if args.experiment == "table1" else "Disturbance runs"
     print(table(summary, f"{title} on the simulated rig (seed {args.seed})"))
-    print(f"{len(results)} trials in {wall:.0f} s with {args.workers} worker(s)")
-    if args.json:
-        meta = {
-            "experiment": args.experiment,
-            "trials_per_range": args.trials_per_range,
-            "seed": args.seed,
-            "methods": methods,
-            "workers": args.workers,
-            "wall_s": wall,
-            "scenario": args.scenario,
-        }
-        write_json(Path(args.json), summary, results, meta)
+    where = f"on {args.scheduler}" if args.scheduler else f"with {args.workers} worker(s)"
+    print(f"{len(todo)} trials in {wall:.0f} s {where}")
+    if out is not None:
+        out.meta["wall_s"] = wall
+        out.finish(summary, finished)
     if args.plot:
-        for path in plot_curves(results, Path(args.plot)):
+        for path in plot_curves(finished, Path(args.plot)):
             print(f"wrote {path}")
     return 0

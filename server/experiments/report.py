@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import platform
 from collections import defaultdict
 from pathlib import Path
@@ -105,16 +104,6 @@ def machine() -> dict[str, Any]:
         "processor": platform.processor() or platform.machine(),
         "cpus": os.cpu_count(),
     }
-
-
-def write_json(path: Path, summary: dict[str, Any], results: list[TrialResult], meta: dict) -> None:
-    doc = {
-        "meta": {**meta, "machine": machine()},
-        **summary,
-        "trials": [r.as_dict() for r in results],
-    }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(doc, indent=1))
 
 
 def plot_curves(results: list[TrialResult], directory: Path) -> list[Path]:

@@ -1,11 +1,17 @@
-"""Running many trials: in this process, or spread over worker processes."""
+"""Running many trials: in this process, over local worker processes, or on a Dask cluster.
+
+Every way yields ``(index, result)`` pairs as trials finish (``index`` into the jobs), so
+that progress and the partial JSON follow the run; ``run_jobs`` gathers them in the jobs'
+order. A trial is a function of its job alone (the renderer's noise included, see
+``Renderer._noise_offset``), so where it ran does not change its result.
+"""
 
 from __future__ import annotations
 
 import asyncio
 import logging
 import os
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
@@ -16,9 +22,13 @@ from server.experiments.trial import TrialResult, run_trial
 @dataclass(frozen=True)
 class Job:
     spec: TrialSpec
+    """The trial's unknowns (its seed draws them)."""
     method: str
+    """The estimator under test."""
     disturbance: str | None
+    """What disturbs the rig in the middle of the approach; None: nothing."""
     protocol: ProtocolConfig
+    """Gains, tolerance, repetitions."""
 
 
 def _quiet() -> None:
@@ -27,19 +37,34 @@ def _quiet() -> None:
     os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")
 
 
-async def _run_all(jobs: list[Job], progress: Callable[[TrialResult], None] | None):
-    out = []
-    for job in jobs:
-        r = await run_trial(job.spec, job.method, job.protocol, job.disturbance)
-        out.append(r)
-        if progress is not None:
-            progress(r)
-    return out
+def run_job(job: Job) -> TrialResult:
+    """One job, start to end, in a fresh event loop: what a worker process or a Dask
+    worker runs."""
+    _quiet()
+    return asyncio.run(run_trial(job.spec, job.method, job.protocol, job.disturbance))
 
 
 def _run_chunk(jobs: list[Job]) -> list[TrialResult]:
-    _quiet()
-    return asyncio.run(_run_all(jobs, None))
+    return [run_job(job) for job in jobs]
+
+
+def iter_local(
+    jobs: list[Job], workers: int = 1, chunk: int = 10
+) -> Iterator[tuple[int, TrialResult]]:
+    """``(index, result)`` as trials finish, here (``workers`` 1) or in worker processes."""
+    if workers <= 1:
+        for i, job in enumerate(jobs):
+            yield i, run_job(job)
+        return
+    # Small chunks keep the workers busy to the end and let progress be reported.
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {
+            pool.submit(_run_chunk, jobs[i : i + chunk]): i for i in range(0, len(jobs), chunk)
+        }
+        for fut in as_completed(futures):
+            start = futures[fut]
+            for k, r in enumerate(fut.result()):
+                yield start + k, r
 
 
 def run_jobs(
@@ -50,18 +75,9 @@ def run_jobs(
 ) -> list[TrialResult]:
     """Every job's result, in the jobs' order."""
     jobs = list(jobs)
-    if workers <= 1:
-        _quiet()
-        return asyncio.run(_run_all(jobs, progress))
-    # Small chunks keep the workers busy to the end and let progress be reported.
-    starts = list(range(0, len(jobs), chunk))
     results: list[TrialResult | None] = [None] * len(jobs)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(_run_chunk, jobs[i : i + chunk]): i for i in starts}
-        for fut in as_completed(futures):
-            i = futures[fut]
-            for k, r in enumerate(fut.result()):
-                results[i + k] = r
-                if progress is not None:
-                    progress(r)
+    for i, r in iter_local(jobs, workers, chunk):
+        results[i] = r
+        if progress is not None:
+            progress(r)
     return [r for r in results if r is not None]
