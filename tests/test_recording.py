@@ -30,6 +30,8 @@ TOPICS = {
     "/grasp/outcome",
     "/camera/left",
     "/camera/right",
+    "/tf",
+    "/scene",
 }
 
 
@@ -99,6 +101,12 @@ async def test_a_grasp_file_reads_back_with_its_channels_and_counts(daemon, tmp_
     assert frame["format"] == "jpeg" and frame["frame_id"] == "camera_left"
     img = cv2.imdecode(np.frombuffer(base64.b64decode(frame["data"]), np.uint8), 0)
     assert img.shape == (576, 768)
+    # The rig's frames and the scene: the estimate of the last look and the truth layer.
+    children = {m["child_frame_id"] for t, m in messages if t == "/tf"}
+    assert {"gripper", "estimate_object", "camera_left", "camera_right", "stand"} <= children
+    scenes = [m for t, m in messages if t == "/scene"]
+    assert {e["id"] for e in scenes[-1]["entities"]} == {"estimate", "truth"}
+    assert any(e["id"] == "estimate" and e["spheres"] for s in scenes for e in s["entities"])
 
 
 async def test_a_file_never_closed_keeps_all_but_the_last_second(daemon, tmp_path) -> None:

@@ -25,22 +25,10 @@ from mcap.records import Channel, Message, Schema
 from mcap.writer import MCAP0_MAGIC as MAGIC
 from mcap.writer import CompressionType, Writer
 
+from server.recording.channels import ChannelSpec
 from server.recording.messages import encode
-from server.recording.schema import json_schema
 
 log = logging.getLogger("graspd.recording")
-
-
-@dataclass(frozen=True)
-class ChannelSpec:
-    """A topic and what its messages are."""
-
-    topic: str
-    """Foxglove's topic name (``/camera/left``)."""
-    message: type
-    """The message dataclass."""
-    schema_name: str
-    """The schema's name (``foxglove.CompressedImage``: Foxglove's own, so its panels know it)."""
 
 
 class McapFile:
@@ -66,9 +54,8 @@ class McapFile:
             schemas: dict[str, int] = {}
             for spec in self._specs:
                 if spec.schema_name not in schemas:
-                    data = json.dumps(json_schema(spec.message, spec.schema_name)).encode()
                     schemas[spec.schema_name] = writer.register_schema(
-                        spec.schema_name, "jsonschema", data
+                        spec.schema_name, "jsonschema", spec.schema_data()
                     )
                 self._ids[spec.topic] = writer.register_channel(
                     spec.topic, "json", schemas[spec.schema_name]

@@ -1,10 +1,12 @@
 """The recorder: grasps (or everything) to MCAP files that Foxglove opens.
 
-Channels (JSON, with JSON schemas): ``/devices/state`` (every device's state as a file opens,
-then each change), ``/grasp/event`` (start, ballistic), ``/grasp/repetition`` (per repetition:
-what the controller saw, estimated and commanded), ``/grasp/outcome``, and the frames of both
-cameras as JPEG (``foxglove.CompressedImage`` on ``/camera/left``, ``/camera/right``) at
-``frame_rate_hz`` while a file is open.
+Channels (``channels.CHANNELS``, the same as the live Foxglove server's; JSON, with JSON
+schemas): ``/devices/state`` (every device's state as a file opens, then each change),
+``/grasp/event`` (start, ballistic), ``/grasp/repetition`` (per repetition: what the
+controller saw, estimated and commanded), ``/grasp/outcome``; and at ``frame_rate_hz`` while
+a file is open, the frames of both cameras as JPEG (``foxglove.CompressedImage`` on
+``/camera/left``, ``/camera/right``), the rig's frames (``foxglove.FrameTransform`` on
+``/tf``) and the scene (``foxglove.SceneUpdate`` on ``/scene``; see ``rig_frames``).
 
 Modes: ``grasps``, one file per grasp from its start to its outcome, named by the start time
 (UTC) and the grasp id; ``all``, one file from ``start`` to ``close``.
@@ -24,34 +26,26 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Literal
 
-import cv2
-
 from server.daemon.control import ControlService
 from server.daemon.supervisor import Supervisor
-from server.devices.camera.base import CameraBase
 from server.devices.camera.frame import Frame
 from server.devices.events import StateEvent
-from server.recording.mcap_file import ChannelSpec, McapFile
-from server.recording.messages import (
-    CompressedImage,
-    DeviceStateMessage,
-    GraspEventMessage,
-    OutcomeMessage,
-    RepetitionMessage,
-    Time,
+from server.recording.channels import CHANNELS, DEVICE_STATE, camera_topic
+from server.recording.mcap_file import McapFile
+from server.recording.messages import DeviceStateMessage
+from server.recording.sample import (
+    GraspTrack,
+    compressed_image,
+    device_states,
+    exposure_unix,
+    new_frames,
+    rig_messages,
 )
 
 log = logging.getLogger("graspd.recording")
 
 Mode = Literal["grasps", "all"]
-SIDES = ("left", "right")
-CHANNELS = [
-    ChannelSpec("/devices/state", DeviceStateMessage, "graspd.DeviceState"),
-    ChannelSpec("/grasp/event", GraspEventMessage, "graspd.GraspEvent"),
-    ChannelSpec("/grasp/repetition", RepetitionMessage, "graspd.GraspRepetition"),
-    ChannelSpec("/grasp/outcome", OutcomeMessage, "graspd.GraspOutcome"),
-    *(ChannelSpec(f"/camera/{s}", CompressedImage, "foxglove.CompressedImage") for s in SIDES),
-]
+__all__ = ["CHANNELS", "Mode", "Recorder", "file_name"]
 
 
 def file_name(mode: Mode, grasp_id: str | None, unix_time: float) -> str:
@@ -93,7 +87,7 @@ class Recorder:
         """Every file opened, oldest first."""
         self.dropped_frames = 0
         self._file: McapFile | None = None
-        self._grasp_id: str | None = None
+        self._grasp = GraspTrack()
         self._last_seq: dict[str, int] = {}
         self._frame_jobs: list[Future[None]] = []
         self._io: ThreadPoolExecutor | None = None
@@ -155,11 +149,9 @@ class Recorder:
         self._last_seq.clear()  # the file's first frames are the ones current now
         self._submit(self._file.open)
         # The starting point, so that a file read on its own tells each device's state.
-        for name, device in self.supervisor.devices.items():
-            state = device.state.value
-            msg = DeviceStateMessage(name, state, state, device.fault, now, True)
-            self._write("/devices/state", msg, now)
-        self._grab_frames()
+        for msg in device_states(self.supervisor, now):
+            self._write(DEVICE_STATE, msg, now)
+        self._sample()
         log.info("event=recording_file path=%s", path)
 
     def _close_file(self) -> None:
@@ -174,28 +166,17 @@ class Recorder:
     # -- what is recorded -------------------------------------------------------------------------
 
     def _on_state(self, event: StateEvent) -> None:
-        self._write("/devices/state", DeviceStateMessage.from_event(event), event.time)
+        self._write(DEVICE_STATE, DeviceStateMessage.from_event(event), event.time)
 
     def _on_control(self, kind: str, data: dict[str, Any]) -> None:
-        now = time.time()
-        if kind == "grasp_started":
-            self._grasp_id = str(data["id"])
-            if self.mode == "grasps":
-                self._close_file()  # an outcome never came: keep what there is
-                self._open(self._grasp_id)
-            event = GraspEventMessage(self._grasp_id, kind, now, dict(data))
-            self._write("/grasp/event", event, now)
-        elif kind == "grasp_ballistic":
-            event = GraspEventMessage(self._grasp_id, kind, now, dict(data))
-            self._write("/grasp/event", event, now)
-        elif kind == "grasp_repetition":
-            msg = RepetitionMessage.from_event(data)
-            self._write("/grasp/repetition", msg, msg.time)
-        elif kind == "grasp_outcome":
-            self._write("/grasp/outcome", OutcomeMessage.from_event(data), now)
-            self._grasp_id = None
-            if self.mode == "grasps":
-                self._close_file()
+        published = self._grasp.on_control(kind, data)  # first: a new file shows the new grasp
+        if kind == "grasp_started" and self.mode == "grasps":
+            self._close_file()  # an outcome never came: keep what there is
+            self._open(str(data["id"]))
+        for topic, message, at in published:
+            self._write(topic, message, at)
+        if kind == "grasp_outcome" and self.mode == "grasps":
+            self._close_file()
 
     async def _run(self) -> None:
         frame_period = 1.0 / self.frame_rate_hz
@@ -205,7 +186,7 @@ class Recorder:
             try:
                 if now >= next_frame:
                     next_frame = max(next_frame + frame_period, now)
-                    self._grab_frames()
+                    self._sample()
                 if self._file is not None and now >= next_flush:
                     next_flush = now + self.flush_interval_s
                     self._submit(self._file.flush)
@@ -214,35 +195,26 @@ class Recorder:
             wake = next_frame if self._file is None else min(next_frame, next_flush)
             await asyncio.sleep(max(0.0, wake - time.monotonic()))
 
-    def _grab_frames(self) -> None:
+    def _sample(self) -> None:
+        """The cameras' new frames, the rig's frames and the scene, into the open file."""
         file = self._file
         if file is None:
             return
+        for topic, message, at in rig_messages(self.supervisor, self._grasp, time.time()):
+            self._write(topic, message, at)
         self._frame_jobs = [j for j in self._frame_jobs if not j.done()]
-        for side in SIDES:
-            cam = self.supervisor.devices.get(f"camera_{side}")
-            frame = cam.latest() if isinstance(cam, CameraBase) else None
-            if frame is None or self._last_seq.get(side) == frame.seq:
-                continue
-            self._last_seq[side] = frame.seq
+        for side, frame in new_frames(self.supervisor, self._last_seq):
             if len(self._frame_jobs) >= self.max_queued_frames:
                 self.dropped_frames += 1
                 continue
-            # Exposure instant on the wall clock (frames are stamped by the monotonic one).
-            exposed = time.time() - (time.monotonic() - frame.t_exposure)
-            job = self._submit(self._write_frame, file, f"/camera/{side}", frame, exposed)
+            job = self._submit(self._write_frame, file, side, frame, exposure_unix(frame))
             if job is not None:
                 self._frame_jobs.append(job)
 
-    def _write_frame(self, file: McapFile, topic: str, frame: Frame, exposed: float) -> None:
+    def _write_frame(self, file: McapFile, side: str, frame: Frame, exposed: float) -> None:
         """Writer thread: the JPEG is encoded here, never on the event loop."""
-        ok, jpeg = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
-        if not ok:
-            raise RuntimeError(f"JPEG encoding failed for {frame.camera}")
-        ns = int(exposed * 1e9)
-        file.write(
-            topic, ns, CompressedImage(Time.from_ns(ns), frame.camera, jpeg.tobytes(), "jpeg")
-        )
+        msg = compressed_image(frame, exposed, self.jpeg_quality)
+        file.write(camera_topic(side), int(exposed * 1e9), msg)
 
 
 def _log_failure(future: Future[None]) -> None:
