@@ -81,11 +81,25 @@ def _add_serve(sub: Subparsers[argparse.ArgumentParser], common: argparse.Argume
     p.add_argument(
         "--record-all", action="store_true", help="with --record: everything, in one file"
     )
+    p.add_argument(
+        "--foxglove-port",
+        type=int,
+        metavar="PORT",
+        help="serve the live view to Foxglove on PORT (the config's [foxglove], on)",
+    )
     p.set_defaults(func=_serve)
 
 
-def _serve(args: argparse.Namespace) -> int:
+def _loopback(host: str) -> bool:
     import ipaddress
+
+    try:
+        return host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a name, or "" (every interface): not known to stay on this host
+
+
+def _serve(args: argparse.Namespace) -> int:
     import os
     import secrets
 
@@ -107,12 +121,23 @@ def _serve(args: argparse.Namespace) -> int:
         config.recording.directory = args.record
     if args.record_all:
         config.recording.mode = "all"
+    if args.foxglove_port is not None:
+        config.foxglove.enabled, config.foxglove.port = True, args.foxglove_port
     # The token: --token, else GRASPD_TOKEN, else the config's; an empty one is none.
     server.token = args.token or os.environ.get("GRASPD_TOKEN") or server.token or None
-    try:
-        loopback = server.host == "localhost" or ipaddress.ip_address(server.host).is_loopback
-    except ValueError:
-        loopback = False  # a name, or "" (every interface): not known to stay on this host
+    loopback = _loopback(server.host)
+    fox = config.foxglove
+    if fox.enabled and not 0 <= fox.port <= 65535:
+        print(f"graspd: [foxglove] port must be 0-65535, not {fox.port}", file=sys.stderr)
+        return 2
+    if fox.enabled and not _loopback(fox.host) and fox.host != server.host:
+        # The view has no token: it goes no further than the API, which has one there.
+        print(
+            f"graspd: refusing to serve Foxglove on {fox.host!r}: only loopback, or the"
+            f" address the API binds ({server.host!r}).",
+            file=sys.stderr,
+        )
+        return 2
     if server.token is None and not loopback:
         print(
             f"graspd: refusing to bind {server.host!r} without a token: whoever reaches it could"
@@ -170,6 +195,18 @@ async def _run_daemon(config: DaemonConfig) -> int:
             )
             await recorder.start()
             components.append(recorder)
+        if config.foxglove.enabled:
+            from server.foxglove import FoxgloveService
+
+            fox = config.foxglove
+            live = FoxgloveService(supervisor, control, fox.host, fox.port)
+            try:
+                await live.start()
+            except RuntimeError as e:  # the SDK's bind errors
+                log.error("event=foxglove_bind_failed host=%s port=%s error=%s", fox.host,
+                          fox.port, e)  # fmt: skip
+                return 1
+            components.append(live)
         runner = web.AppRunner(
             make_app(supervisor, control=control),
             handle_signals=False,

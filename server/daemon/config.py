@@ -152,6 +152,16 @@ class RecordingConfig:
 
 
 @dataclass
+class FoxgloveConfig:
+    enabled: bool = False
+    """Serve the live view to Foxglove (its websocket protocol, read-only); off by default."""
+    host: str = "127.0.0.1"
+    """Loopback by default; another address only where ``[server]`` binds too."""
+    port: int = 8765
+    """Foxglove's usual port; 0: any free one."""
+
+
+@dataclass
 class DaemonConfig:
     server: ServerConfig = field(default_factory=ServerConfig)
     rig: RigConfig = field(default_factory=RigConfig)
@@ -160,6 +170,7 @@ class DaemonConfig:
     control: ControlConfig = field(default_factory=ControlConfig)
     viz: VizConfig = field(default_factory=VizConfig)
     recording: RecordingConfig = field(default_factory=RecordingConfig)
+    foxglove: FoxgloveConfig = field(default_factory=FoxgloveConfig)
     path: str | None = field(default=None, compare=False)
     """The file it was loaded from (None: built-in defaults); not a key of the file."""
 
