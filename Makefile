@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint sim venv clean
+.PHONY: run test test-slow lint sim venv clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -27,7 +27,11 @@ lint: $(STAMP)
 	$(BIN)/lint-imports
 
 test: lint
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -m "not slow"
+
+# The slow tests: the wheel built, installed in a fresh virtual environment and started.
+test-slow: $(STAMP)
+	$(BIN)/pytest -q -m slow
 
 clean:
 	rm -rf $(VENV)

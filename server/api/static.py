@@ -19,7 +19,15 @@ from server.api.errors import not_found
 
 log = logging.getLogger("graspd.api.static")
 
-WEB_DIR = Path(__file__).resolve().parents[2] / "web"
+
+def _web_dir() -> Path:
+    # An installed wheel carries the dashboard as package data (server/web/, see setup.py);
+    # a source tree or an editable install has it at the repository's root.
+    packaged = Path(__file__).resolve().parents[1] / "web"
+    return packaged if (packaged / "index.html").is_file() else packaged.parents[1] / "web"
+
+
+WEB_DIR = _web_dir()
 STATIC = "/static"
 CONTENT_TYPES = {
     ".html": "text/html; charset=utf-8",

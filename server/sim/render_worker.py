@@ -48,10 +48,13 @@ class RenderWorker:
     ) -> None:
         self.shape = (height, width)
         self._proc = subprocess.Popen(
-            [sys.executable, "-m", __name__],
+            # -P: not the working directory's `server` (any folder of that name would do),
+            # but the one this process runs, from a wheel, a source tree or an editable install.
+            [sys.executable, "-P", "-m", __name__],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             close_fds=True,
+            env=_worker_env(),
         )
         assert self._proc.stdin is not None and self._proc.stdout is not None
         self._tx = Connection(os.dup(self._proc.stdin.fileno()), readable=False)
@@ -111,6 +114,15 @@ class RenderWorker:
         proc: Any = getattr(self, "_proc", None)
         if proc is not None and proc.poll() is None:
             proc.kill()
+
+
+def _worker_env() -> dict[str, str]:
+    """This environment with the folder that holds our ``server`` package first on the path."""
+    import server
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(server.__file__)))
+    path = os.environ.get("PYTHONPATH")
+    return {**os.environ, "PYTHONPATH": root if not path else os.pathsep.join((root, path))}
 
 
 def _serve(rx: Connection, tx: Connection) -> None:
