@@ -157,7 +157,7 @@ def _sweep(
         stream = (
             iter_dask(todo_jobs, args.scheduler)
             if args.scheduler
-            else iter_local(todo_jobs, args.workers)
+            else iter_local(todo_jobs, args.workers, chunk=1)  # Ctrl-C: stops within a trial
         )
         for k, r in stream:
             results[todo[k]] = r
@@ -169,9 +169,13 @@ def _sweep(
                 last_report = now
                 rate = (done - len(jobs) + len(todo)) / max(now - t0, 1e-9)
                 print(f"{done}/{len(jobs)} trials, {rate:.1f}/s", file=sys.stderr, flush=True)
-    except ClusterError as e:
-        print(f"graspd: {e}", file=sys.stderr)
-        return 1
+    except (ClusterError, KeyboardInterrupt) as e:
+        if out is not None:
+            out.flush()
+        hint = " (--resume carries on from --json)" if out is not None else ""
+        why = "interrupted" if isinstance(e, KeyboardInterrupt) else str(e)
+        print(f"graspd: {why}: {done} of {len(jobs)} trials done{hint}", file=sys.stderr)
+        return 130 if isinstance(e, KeyboardInterrupt) else 1
     wall = time.monotonic() - t0
     finished = [r for r in results if r is not None]
     summary = summarise(finished)

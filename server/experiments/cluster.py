@@ -53,7 +53,11 @@ def iter_dask(jobs: list[Job], address: str) -> Iterator[tuple[int, TrialResult]
             for i, job in enumerate(jobs)
         }
         for future in as_completed(futures, loop=client.loop):
-            yield futures[future], future.result()
+            try:
+                result = future.result()
+            except Exception as e:  # a trial's own errors are results: this is the cluster's
+                raise ClusterError(f"the cluster lost a trial: {type(e).__name__}: {e}") from e
+            yield futures[future], result
     finally:
         # An interrupted sweep leaves nothing running on the cluster.
         client.close()

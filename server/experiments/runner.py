@@ -9,11 +9,15 @@ order. A trial is a function of its job alone (the renderer's noise included, se
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import os
+import signal
+import threading
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
+from typing import Any
 
 from server.experiments.scenario import ProtocolConfig, TrialSpec
 from server.experiments.trial import TrialResult, run_trial
@@ -51,20 +55,66 @@ def _run_chunk(jobs: list[Job]) -> list[TrialResult]:
 def iter_local(
     jobs: list[Job], workers: int = 1, chunk: int = 10
 ) -> Iterator[tuple[int, TrialResult]]:
-    """``(index, result)`` as trials finish, here (``workers`` 1) or in worker processes."""
-    if workers <= 1:
-        for i, job in enumerate(jobs):
-            yield i, run_job(job)
+    """``(index, result)`` as trials finish, here (``workers`` 1) or in worker processes.
+
+    Ctrl-C stops the run between trials (KeyboardInterrupt once the trials under way are
+    done; a second Ctrl-C at once): a trial cut short is no result, and asyncio's own
+    handling of it can let a trial finish as if nothing happened.
+    """
+    with _stop_between_trials() as stopping:
+        if workers <= 1:
+            for i, job in enumerate(jobs):
+                yield i, run_job(job)
+                if stopping():
+                    raise KeyboardInterrupt
+            return
+        # Small chunks keep the workers busy to the end and let progress be reported.
+        pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
+        try:
+            futures = {
+                pool.submit(_run_chunk, jobs[i : i + chunk]): i for i in range(0, len(jobs), chunk)
+            }
+            skipped = False
+            for fut in as_completed(futures):
+                if stopping():
+                    for other in futures:
+                        other.cancel()  # those not started; the running ones are kept
+                if fut.cancelled():
+                    skipped = True
+                    continue
+                start = futures[fut]
+                for k, r in enumerate(fut.result()):
+                    yield start + k, r
+            if skipped:
+                raise KeyboardInterrupt
+        finally:
+            pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _ignore_sigint() -> None:
+    # Ctrl-C reaches the whole process group: the parent decides when the run stops.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextlib.contextmanager
+def _stop_between_trials() -> Iterator[Callable[[], bool]]:
+    """While it is open, a first SIGINT is only noted (the callable tells whether one came)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: False  # signals reach the main thread only
         return
-    # Small chunks keep the workers busy to the end and let progress be reported.
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {
-            pool.submit(_run_chunk, jobs[i : i + chunk]): i for i in range(0, len(jobs), chunk)
-        }
-        for fut in as_completed(futures):
-            start = futures[fut]
-            for k, r in enumerate(fut.result()):
-                yield start + k, r
+    asked = False
+
+    def note(signum: int, frame: Any) -> None:
+        nonlocal asked
+        if asked:
+            raise KeyboardInterrupt
+        asked = True
+
+    previous = signal.signal(signal.SIGINT, note)
+    try:
+        yield lambda: asked
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def run_jobs(

@@ -90,6 +90,10 @@ class SweepFile:
         if time.monotonic() - self._written >= self.every_s:
             self._write({"rows": []}, self._done, complete=False)
 
+    def flush(self) -> None:
+        """Write every trial added so far (a sweep stopping short)."""
+        self._write({"rows": []}, self._done, complete=False)
+
     def finish(self, summary: dict[str, Any], results: list[TrialResult]) -> None:
         """The whole sweep: summary rows and every trial in the jobs' order."""
         self._write(summary, [trial_record(r, self.scenario) for r in results], complete=True)
