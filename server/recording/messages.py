@@ -23,7 +23,9 @@ class Time:
     """Foxglove's time: whole seconds and nanoseconds since the Unix epoch."""
 
     sec: int
+    """Whole seconds."""
     nsec: int
+    """Nanoseconds past ``sec``."""
 
     @classmethod
     def from_ns(cls, ns: int) -> Time:
