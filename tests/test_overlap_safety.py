@@ -191,13 +191,20 @@ async def test_a_latched_fault_drops_the_queued_moves() -> None:
     async with rig_api(1.0) as (sup, _, api, audit):
         assert sup.rig is not None
         z0 = gripper_mm(sup)[2]
+        rig = sup.rig
+
+        async def err_from_the_fourth() -> None:
+            # The unit errs once three DW have reached it (the 4th exchange fails).
+            await until(lambda: sum(r.startswith(b"DW") for _, r in audit.arrived["arm"]) >= 3)
+            rig.set_fault("arm", "error")
+
+        trigger = asyncio.create_task(err_from_the_fourth())
         sent = []
-        for i in range(40):
-            if i == 3:
-                sup.rig.set_fault("arm", "error")  # the 4th and later: the unit errs
+        for _ in range(40):
             sent.append(asyncio.create_task(api.post("arm/move_by", {"dz_mm": -5})))
             await asyncio.sleep(0.01)
         results = await asyncio.gather(*sent)
+        await trigger
         sup.rig.clear_faults()
         await until(lambda: sup.devices["arm"].fault is not None, 5, "arm faulted")
         t_fault = audit.barred[0][0]
@@ -210,7 +217,7 @@ async def test_a_latched_fault_drops_the_queued_moves() -> None:
                accepted=sum(1 for s, _ in results if s == 200))  # fmt: skip
         assert gripper_mm(sup)[2] == pytest.approx(z, abs=0.01)
         assert z > z0 - 5 * 4 - 4  # three moves and the one in flight at most
-        assert sum(1 for s, _ in results if s == 200) <= 4, [s for s, _ in results]
+        assert 2 <= sum(1 for s, _ in results if s == 200) <= 4, [s for s, _ in results]
         clean(audit)
 
 
