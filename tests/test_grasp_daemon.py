@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import time
 
 import pytest
 from rig_support import embedded_daemon, fast_config, wait_ready
@@ -83,3 +84,41 @@ async def test_the_gripper_is_searched_for_when_out_of_view(daemon) -> None:
     await asyncio.wait_for(ctl.wait(record.id), 60)
     assert record.outcome == Outcome.SUCCEEDED, record.reason
     assert sup.rig.truth()["object"]["held"]
+
+
+async def test_the_next_grasp_starts_its_search_where_the_gripper_was_last_seen(
+    daemon, monkeypatch
+) -> None:
+    sup, ctl = daemon
+    assert sup.rig is not None
+    arm = sup.devices["arm"]
+    moves: list[float] = []
+    move_to = arm.move_to
+
+    async def timed_move_to(*args, **kwargs):
+        moves.append(time.time())
+        return await move_to(*args, **kwargs)
+
+    monkeypatch.setattr(arm, "move_to", timed_move_to)
+
+    async def search_moves() -> int:
+        """Absolute moves the grasp made before its first repetition: the search's."""
+        moves.clear()
+        record = ctl.start_grasp()
+        await asyncio.wait_for(ctl.wait(record.id), 60)
+        assert record.outcome == Outcome.SUCCEEDED, record.reason
+        first = record.repetitions[0]["time"]
+        n = sum(1 for t in moves if t < first)
+        await arm.open_jaw()
+        await move_to(250.0, 0.0, 200.0)  # home, out of both views
+        sup.rig.place_object(300.0, 0.0, 40.0)
+        return n
+
+    cold = await search_moves()
+    warm = [await search_moves() for _ in range(2)]
+    assert cold >= 3, cold  # from home the gripper is in neither view: a search
+    assert warm == [1, 1], (cold, warm)  # straight to where it was last seen
+    # The stand moved: the cameras look elsewhere, the memory is dropped.
+    await sup.devices["stand"].move_by(height_mm=1.0)
+    ctl._new_loop("adaptive", None)
+    assert ctl.search_memory.last_seen_mm is None

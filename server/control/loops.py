@@ -189,6 +189,18 @@ Listener = Callable[[str, dict[str, Any]], None]
 ALL_METHODS = (*METHODS, "broyden")
 
 
+@dataclass
+class SearchMemory:
+    """Where the gripper was last seen in both images, kept across a session's grasps: the
+    next grasp's search starts there (the cameras still look at about the same place)."""
+
+    last_seen_mm: np.ndarray | None = None
+    """P (robot frame, mm) at the last look that found the gripper in both images."""
+
+    def forget(self) -> None:
+        self.last_seen_mm = None
+
+
 def make_estimator(method: str, stripe_length_mm: float = 32.0) -> Estimator:
     """The estimate by name: ours (paper, lsq, adaptive) or the Broyden baseline."""
     if method == "broyden":
@@ -208,8 +220,10 @@ class GraspLoop:
         features: FeatureParams | None = None,
         listener: Listener | None = None,
         estimator: Estimator | None = None,
+        memory: SearchMemory | None = None,
     ) -> None:
         self.rig = rig
+        self.memory = memory if memory is not None else SearchMemory()
         self.vergence = vergence
         self.params = params or GraspParams()
         self.estimator = estimator or make_estimator(method, self.params.stripe_length_mm)
@@ -291,17 +305,38 @@ class GraspLoop:
         except LimitError as e:
             raise GraspError(Outcome.UNREACHABLE, str(e)) from e
 
+    def _seen(self, feats: dict[str, ImageFeatures]) -> bool:
+        """Whether both images show the gripper; if so, remember where the arm is."""
+        if any(feats[s].gripper is None for s in SIDES):
+            return False
+        self.memory.last_seen_mm = self._arm_xyz()
+        return True
+
+    async def _start(self) -> dict[str, ImageFeatures]:
+        """Verge on the object while the arm goes to where the gripper was last seen in both
+        images (if it is not in view already): the two motions are of different devices."""
+        here = self._arm_xyz()
+        first = self.memory.last_seen_mm
+        if first is None or float(np.linalg.norm(first - here)) < 1.0:
+            return await self.vergence.settle()
+        await asyncio.gather(self._move_to(first), self.vergence.settle())
+        # The settle's last look may have been taken while the arm still moved.
+        return await look(self.rig, time.monotonic(), self.features)
+
     async def _search(self, feats: dict[str, ImageFeatures]) -> dict[str, ImageFeatures]:
         """Move the gripper systematically until both cameras see it (the paper's section 6)."""
-        if all(feats[s].gripper is not None for s in SIDES):
+        if self._seen(feats):
             return feats
+        last = self.memory.last_seen_mm
+        if last is not None:  # it was seen there, and is not now: the view has changed
+            self.memory.forget()
         for r in (230.0, 270.0, 200.0, 310.0):
             for yaw_deg in (0.0, 12.0, -12.0, 24.0, -24.0):
                 for z in (110.0, 70.0):
                     y = math.radians(yaw_deg)
                     await self._move_to(np.array([r * math.cos(y), r * math.sin(y), z]))
                     feats = await look(self.rig, time.monotonic(), self.features)
-                    if all(feats[s].gripper is not None for s in SIDES):
+                    if self._seen(feats):
                         return feats
         raise GraspError(Outcome.LOST_TARGET, "the gripper was not found in both images")
 
@@ -311,7 +346,7 @@ class GraspLoop:
         if not self.rig.arm.homed:
             raise GraspError(Outcome.FAULTED, "the arm is not homed")
         await self.rig.arm.set_jaw(p.jaw_open_mm)
-        feats = await self.vergence.settle()
+        feats = await self._start()
         if any(feats[s].obj is None for s in SIDES):
             raise GraspError(Outcome.LOST_TARGET, "the object is not seen in both images")
         feats = await self._search(feats)
@@ -359,7 +394,7 @@ class GraspLoop:
             if await self.vergence.step_once(feats):
                 self.estimator.cameras_moved()
                 feats = await look(self.rig, time.monotonic(), self.features)
-            if any(feats[s].gripper is None for s in SIDES):
+            if not self._seen(feats):
                 raise GraspError(Outcome.LOST_TARGET, "the gripper left the view")
         raise GraspError(
             Outcome.TIMED_OUT, f"reference point not reached in {p.max_repetitions} repetitions"

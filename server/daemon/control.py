@@ -25,6 +25,7 @@ from server.control.loops import (
     GraspLoop,
     GraspRecord,
     RigHandles,
+    SearchMemory,
     VergenceLoop,
 )
 from server.daemon.config import ControlConfig
@@ -61,6 +62,9 @@ class ControlService:
         self._loop: GraspLoop | None = None
         self._listeners: list[Listener] = []
         self._unsubscribe: Callable[[], None] | None = None
+        self.search_memory = SearchMemory()
+        """Where the gripper was last seen, for the next grasp's search (one per session)."""
+        self._stand_at: dict[str, Any] | None = None
         self._fault_hold = False
         """Vergence is held while a device is faulted: the supervisor's halt-all must last."""
         self.watchdog = Watchdog(supervisor, self._watched, self.config.watchdog_stall_s)
@@ -193,9 +197,14 @@ class ControlService:
         return record
 
     def _new_loop(self, method: str, estimator: Estimator | None) -> GraspLoop:
+        stand = self.supervisor.devices.get("stand")
+        at = stand.position() if stand is not None else None
+        if at != self._stand_at:  # the cameras moved: where the gripper was seen is moot
+            self.search_memory.forget()
+            self._stand_at = at
         return GraspLoop(
             self.handles(), self.vergence, self.params(), method,
-            listener=self._emit, estimator=estimator,
+            listener=self._emit, estimator=estimator, memory=self.search_memory,
         )  # fmt: skip
 
     async def _run(self, loop: GraspLoop, record: GraspRecord, movers: list[str]) -> GraspRecord:
