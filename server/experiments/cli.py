@@ -110,7 +110,7 @@ def _sweep(
     args: argparse.Namespace, scenario: Any, methods: list[str], kinds: list[str | None]
 ) -> int:
     from server.experiments.cluster import ClusterError, iter_dask
-    from server.experiments.report import plot_curves, summarise, table
+    from server.experiments.report import intervals_table, plot_curves, summarise, table
     from server.experiments.runner import Job, iter_local
     from server.experiments.scenario import trials
     from server.experiments.sweep import (
@@ -181,6 +181,8 @@ def _sweep(
     summary = summarise(finished)
     title = "Table 1" if args.experiment == "table1" else "Disturbance runs"
     print(table(summary, f"{title} on the simulated rig (seed {args.seed})"))
+    print()
+    print(intervals_table(summary))
     where = f"on {args.scheduler}" if args.scheduler else f"with {args.workers} worker(s)"
     print(f"{len(todo)} trials in {wall:.0f} s {where}")
     if out is not None:

@@ -9,7 +9,13 @@ from typing import Any
 
 import numpy as np
 
+from server.experiments.stats import bootstrap_mean, mcnemar, wilcoxon, wilson
 from server.experiments.trial import TrialResult
+
+BASELINE = "paper"
+"""The method every other is tested against, trial for trial."""
+BOOTSTRAP_SEED = 20260
+"""The bootstrap's own seed: a summary is a function of its trials alone."""
 
 # The paper's Table 1 (also in RIG.md): success, mean error (mm), mean repetitions; n = 20.
 PAPER_TABLE1 = {
@@ -20,28 +26,92 @@ PAPER_TABLE1 = {
 
 
 def summarise(results: list[TrialResult]) -> dict[str, Any]:
-    """Per δ range and method (and disturbance): n, success, errors, repetitions, time."""
+    """Per δ range and method (and disturbance): n, success with its Wilson interval, mean
+    error and repetitions with bootstrap intervals, every outcome by cause, and paired tests
+    against the paper's method on the same trials (McNemar for success, Wilcoxon for error
+    and repetitions; None where the paper's method did not run those trials)."""
     groups: dict[tuple[Any, ...], list[TrialResult]] = defaultdict(list)
     for r in results:
         groups[(tuple(r.delta_range), r.method, r.disturbance)].append(r)
     rows = []
     for (dr, method, dist), rs in sorted(groups.items(), key=lambda kv: str(kv[0])):
         errors = [r.error_mm for r in rs if r.error_mm is not None]
+        rng = np.random.default_rng(BOOTSTRAP_SEED)
+        success = wilson(sum(r.success for r in rs), len(rs))
+        error = bootstrap_mean([r.error_mm for r in rs if r.error_mm is not None], rng)
+        reps = bootstrap_mean([float(r.repetitions) for r in rs], rng)
         rows.append(
             {
                 "delta_range_deg": list(dr),
                 "method": method,
                 "disturbance": dist,
                 "n": len(rs),
-                "success_rate": sum(r.success for r in rs) / len(rs),
-                "mean_error_mm": float(np.mean(errors)) if errors else None,
+                "success_rate": success.value,
+                "success_ci95": [success.low, success.high],
+                "mean_error_mm": error.value if errors else None,
+                "mean_error_ci95": [error.low, error.high] if errors else None,
                 "p95_error_mm": float(np.percentile(errors, 95)) if errors else None,
-                "mean_repetitions": float(np.mean([r.repetitions for r in rs])),
+                "mean_repetitions": reps.value,
+                "mean_repetitions_ci95": [reps.low, reps.high],
                 "wall_s": float(sum(r.wall_s for r in rs)),
                 "outcomes": {o: sum(r.outcome == o for r in rs) for o in {r.outcome for r in rs}},
+                "vs_paper": _paired(rs, groups.get((dr, BASELINE, dist), [])),
             }
         )
-    return {"rows": rows}
+    return {"rows": rows, "baseline": BASELINE}
+
+
+def _paired(ours: list[TrialResult], theirs: list[TrialResult]) -> dict[str, Any] | None:
+    """p-values of ``ours`` against ``theirs`` on the trials both ran (paired by seed)."""
+    if not theirs or ours is theirs or ours[0].method == theirs[0].method:
+        return None
+    by_seed = {r.seed: r for r in theirs}
+    pairs = [(a, by_seed[a.seed]) for a in ours if a.seed in by_seed]
+    if not pairs:
+        return None
+
+    def err(r: TrialResult) -> float:
+        return r.error_mm if r.error_mm is not None else float("nan")
+
+    return {
+        "pairs": len(pairs),
+        "p_success": mcnemar([a.success for a, _ in pairs], [b.success for _, b in pairs]),
+        "p_error": wilcoxon([err(a) for a, _ in pairs], [err(b) for _, b in pairs]),
+        "p_repetitions": wilcoxon(
+            [float(a.repetitions) for a, _ in pairs], [float(b.repetitions) for _, b in pairs]
+        ),
+    }
+
+
+def intervals_table(summary: dict[str, Any]) -> str:
+    """Each row with its 95 % intervals and its paired p-values against the paper's method
+    on the same trials (success: McNemar; error and repetitions: Wilcoxon signed-rank)."""
+    lines = [
+        f"{'method':16} {'δ range':>9} {'n':>4}  {'success [95 % CI]':>20}  "
+        f"{'error mm [95 % CI]':>21}  {'repetitions [95 % CI]':>22}  "
+        f"{'p succ.':>7} {'p err.':>7} {'p rep.':>7}  other outcomes"
+    ]
+    for r in summary["rows"]:
+        name = r["method"] if r["disturbance"] is None else f"{r['method']}/{r['disturbance']}"
+        lo, hi = r["success_ci95"]
+        succ = f"{r['success_rate'] * 100:5.1f} [{lo * 100:4.1f}, {hi * 100:5.1f}]"
+        if r["mean_error_mm"] is not None:
+            elo, ehi = r["mean_error_ci95"]
+            err = f"{r['mean_error_mm']:5.2f} [{elo:5.2f}, {ehi:5.2f}]"
+        else:
+            err = "-"
+        rlo, rhi = r["mean_repetitions_ci95"]
+        rep = f"{r['mean_repetitions']:5.2f} [{rlo:5.2f}, {rhi:5.2f}]"
+        vs = r.get("vs_paper")
+        ps = ("{:7.3g} {:7.3g} {:7.3g}".format(vs["p_success"], vs["p_error"],
+                                                vs["p_repetitions"])
+              if vs else f"{'-':>7} {'-':>7} {'-':>7}")  # fmt: skip
+        other = ", ".join(f"{k} {v}" for k, v in sorted(r["outcomes"].items()) if k != "succeeded")
+        dr = "{:g}-{:g}°".format(*r["delta_range_deg"])
+        lines.append(
+            f"{name:16} {dr:>9} {r['n']:>4}  {succ:>20}  {err:>21}  {rep:>22}  {ps}  {other or '-'}"
+        )
+    return "\n".join(lines)
 
 
 def _cell(row: dict[str, Any] | None) -> str:
