@@ -10,10 +10,11 @@ control:
 - on the daemon's event bus and e-stop, the intervals in which motion is barred: from an
   e-stop or a device fault until every fault is reset (``barred``).
 
-``motion_while_barred`` then lists every motion command written by a driver inside such an
-interval (the drivers' writes are timed by ``TxRecorder``), and every motion command that
-arrived at a unit after that unit's halt within the interval (the pty is FIFO: such a command
-was written after the halt was).
+``motion_while_barred`` then lists every motion command a driver wrote while motion was
+barred, judged from the rig's state at the instant of the write (an e-stop latched, or any
+device with a fault: read directly, not through the supervisor's interlock), and every
+motion command that reached a unit without being such a legitimate write (the pty is FIFO:
+the unit's motion commands must be the drivers' motion writes, in order).
 """
 
 from __future__ import annotations
@@ -68,6 +69,10 @@ class Audit:
         assert rig is not None, "the audit needs the embedded rig"
         self.tx = TxRecorder(self.sup)
         self._undo: list[Any] = []
+        self.writes: dict[str, list[tuple[bytes, bool]]] = {}
+        """Per device, every motion command written and whether motion was barred then."""
+        for name in self.tx.sent:
+            self._watch_writes(name)
         for name, emu in rig.emulators.items():
             self.arrived[name] = []
             self._wrap(name, emu)
@@ -105,23 +110,34 @@ class Audit:
             if clear and self.barred[-1][1] == math.inf:
                 self.barred[-1][1] = now
 
-    def _inside(self, t: float) -> bool:
-        return any(start <= t < end for start, end in self.barred)
+    def barred_now(self) -> bool:
+        return self.sup.estopped or any(d.fault is not None for d in self.sup.devices.values())
+
+    def _watch_writes(self, name: str) -> None:
+        line = self.sup.devices[name].line  # type: ignore[attr-defined]
+        send = line._send  # TxRecorder's, which times the write
+
+        def judged_send(payload: bytes, _send: Any = send) -> None:
+            barred = self.barred_now()  # the state at the instant of the write
+            _send(payload)
+            if is_motion(name, payload):
+                self.writes[name].append((payload, barred))
+
+        self.writes[name] = []
+        line._send = judged_send
 
     def motion_while_barred(self) -> list[str]:
         bad = []
-        for name, sent in self.tx.sent.items():
-            for t, payload in sent:
-                if is_motion(name, payload) and self._inside(t):
-                    bad.append(f"{name}: {payload!r} written while barred")
-        for name, arrived in self.arrived.items():
-            for start, end in self.barred:
-                halted = [t for t, raw in arrived if start <= t < end and is_halt(name, raw)]
-                if not halted:
-                    continue
-                late = [raw for t, raw in arrived
-                        if halted[0] < t < end and is_motion(name, raw)]  # fmt: skip
-                bad += [f"{name}: {raw!r} arrived after its halt while barred" for raw in late]
+        for name, writes in self.writes.items():
+            bad += [f"{name}: {p!r} written while barred" for p, barred in writes if barred]
+            arrived = [raw for _, raw in self.arrived[name] if is_motion(name, raw)]
+            written = [p for p, _ in writes]
+            # What reached the unit is what was written, in order (the last writes may still
+            # be on their way).
+            if arrived != written[: len(arrived)]:
+                bad.append(
+                    f"{name}: the unit got {arrived[-5:]!r}, not the writes {written[-5:]!r}"
+                )
         return bad
 
     # -- what reached the units ------------------------------------------------------------

@@ -122,3 +122,25 @@ async def test_the_next_grasp_starts_its_search_where_the_gripper_was_last_seen(
     await sup.devices["stand"].move_by(height_mm=1.0)
     ctl._new_loop("adaptive", None)
     assert ctl.search_memory.last_seen_mm is None
+
+
+@pytest.mark.parametrize("where", [(250.0, -100.0), (330.0, -80.0), (280.0, 90.0)])
+async def test_an_object_outside_the_views_is_found_and_grasped(daemon, where) -> None:
+    sup, ctl = daemon
+    assert sup.rig is not None
+    ctl.vergence.enabled = False  # the heads stay where they looked
+    sup.rig.place_object(*where, 40.0)
+    feats = {side: extract(sup.rig.render(side)[0]) for side in ("left", "right")}
+    assert any(f.obj is None for f in feats.values())  # not in both views at the start
+    phases: list[str] = []
+    unsubscribe = ctl.subscribe(
+        lambda kind, data: phases.append(data["phase"]) if kind == "grasp_phase" else None
+    )
+    record = ctl.start_grasp()
+    await asyncio.wait_for(ctl.wait(record.id), 60)
+    unsubscribe()
+    assert record.outcome == Outcome.SUCCEEDED, record.reason
+    assert phases[0] == "acquiring" and phases[-1] != "acquiring"
+    truth = sup.rig.truth()["object"]
+    assert truth["held"]  # the object that was out of view, by the simulator's truth
+    assert truth["base_mm"][:2] == pytest.approx(list(where), abs=5.0)

@@ -66,3 +66,29 @@ async def test_keeps_tracking_a_moving_object(rig) -> None:
         for side in ("left", "right"):
             err = ctl.vergence.last_error_px[side]
             assert err is not None and err <= 2.0
+
+
+def test_the_scan_covers_rings_nearest_first_inside_the_limits() -> None:
+    from server.control.vergence import scan_pattern
+
+    step = (0.3, 0.2)
+    poses = scan_pattern((0.0, 0.0), step, {"pan": (-1.0, 1.0), "tilt": (-0.5, 0.3)}, rings=3)
+    assert len(set(poses)) == len(poses) and (0.0, 0.0) not in poses
+    assert all(-1.0 <= p <= 1.0 and -0.5 <= t <= 0.3 for p, t in poses)
+    rings = [round(max(abs(p) / step[0], abs(t) / step[1])) for p, t in poses]
+    assert rings == sorted(rings) and rings[0] == 1
+    # Every pose of ring 1 that the limits allow, then ring 2's: no hole in the coverage.
+    grid = {(i, j) for i in range(-3, 4) for j in range(-3, 4)
+            if (i, j) != (0, 0) and -1.0 <= 0.3 * i <= 1.0 and -0.5 <= 0.2 * j <= 0.3}  # fmt: skip
+    found = {(round(p / step[0]), round(t / step[1])) for p, t in poses}
+    assert found == grid
+
+
+def test_the_field_of_view_follows_the_learnt_gain() -> None:
+    from server.control.vergence import CameraVergence
+
+    v = CameraVergence()
+    width, height = v.field_of_view_rad()
+    assert width == pytest.approx(768 / 1500) and height == pytest.approx(576 / 1500)
+    v.pan.observe(0.01, 20.0)  # 2000 px/rad measured
+    assert v.field_of_view_rad()[0] == pytest.approx(768 / 2000)

@@ -25,7 +25,7 @@ from server.control.grasp import (
     approach_step,
     ballistic_plan,
 )
-from server.control.vergence import CameraVergence
+from server.control.vergence import CameraVergence, scan_pattern
 from server.devices.arm.base import ArmBase
 from server.devices.camera.base import CameraBase
 from server.devices.errors import DeviceError, LimitError, NotReady
@@ -146,6 +146,39 @@ class VergenceLoop:
             feats = await look(self.rig, time.monotonic(), self.params)
         return feats
 
+    async def acquire(
+        self, feats: dict[str, ImageFeatures], rings: int = 5, overlap: float = 0.6
+    ) -> tuple[dict[str, ImageFeatures], int]:
+        """Scan the heads that do not see the object until each does (square rings around
+        where it looks now, a view's ``overlap`` apart, within the unit's limits), then
+        verge on it. Returns the features and how many head poses were looked at; raises
+        GraspError (lost target) if a head's scan ends without the object."""
+        async with self._lock:
+            plans: dict[str, list[tuple[float, float]]] = {}
+            for side in SIDES:
+                if feats[side].obj is not None:
+                    continue
+                ptu = self.rig.ptus[side]
+                fov = self.controllers[side].field_of_view_rad()
+                step = (overlap * fov[0], overlap * fov[1])
+                plans[side] = scan_pattern(ptu.angles(), step, ptu.limits_rad(), rings)
+                self._pending.pop(side, None)  # a scan move teaches no gain
+            poses = 0
+            while any(feats[s].obj is None for s in plans):
+                moves = {s: plan.pop(0) for s, plan in plans.items()
+                         if feats[s].obj is None and plan}  # fmt: skip
+                if not moves:
+                    missing = [s for s in plans if feats[s].obj is None]
+                    raise GraspError(
+                        Outcome.LOST_TARGET,
+                        f"the object was not found: the {' and '.join(missing)} head scanned "
+                        f"{poses} poses",
+                    )
+                await asyncio.gather(*(self.rig.ptus[s].move_to(*m) for s, m in moves.items()))
+                poses += 1
+                feats = await look(self.rig, time.monotonic(), self.params)
+        return await self.settle(), poses
+
     async def run(self) -> None:
         while True:
             if self.enabled and self._held == 0:
@@ -162,6 +195,9 @@ class GraspRecord:
     id: str = field(default_factory=lambda: uuid.uuid4().hex[:12])
     state: str = "running"
     """running, then done."""
+    phase: str = "starting"
+    """What the grasp is doing: starting, acquiring (the heads look for the object),
+    searching (the arm brings the gripper into both views), approaching, grasping, done."""
     outcome: str | None = None
     reason: str | None = None
     repetitions: list[dict[str, Any]] = field(default_factory=list)
@@ -174,6 +210,7 @@ class GraspRecord:
         return {
             "id": self.id,
             "state": self.state,
+            "phase": self.phase,
             "outcome": self.outcome,
             "reason": self.reason,
             "repetitions": self.repetitions,
@@ -275,7 +312,7 @@ class GraspLoop:
                 record.outcome, record.reason = Outcome.FAULTED, str(e)
         finally:
             self.vergence.release()
-            record.state = "done"
+            record.state = record.phase = "done"
             record.ended = time.time()
             self._emit("grasp_outcome", record.as_dict())
             err = record.final_error_mm
@@ -287,6 +324,10 @@ class GraspLoop:
                 None if err is None else [round(e, 2) for e in err], record.reason,
             )  # fmt: skip
         return record
+
+    def _phase(self, record: GraspRecord, phase: str) -> None:
+        record.phase = phase
+        self._emit("grasp_phase", {"id": record.id, "phase": phase})
 
     def _cancelled(self) -> tuple[Outcome, str]:
         if self.fault_reason is not None:
@@ -306,8 +347,9 @@ class GraspLoop:
             raise GraspError(Outcome.UNREACHABLE, str(e)) from e
 
     def _seen(self, feats: dict[str, ImageFeatures]) -> bool:
-        """Whether both images show the gripper; if so, remember where the arm is."""
-        if any(feats[s].gripper is None for s in SIDES):
+        """Whether both images show the gripper and the object apart (the gripper may hide
+        the object in one of them); if so, remember where the arm is."""
+        if any(feats[s].gripper is None or feats[s].obj is None for s in SIDES):
             return False
         self.memory.last_seen_mm = self._arm_xyz()
         return True
@@ -348,8 +390,14 @@ class GraspLoop:
         await self.rig.arm.set_jaw(p.jaw_open_mm)
         feats = await self._start()
         if any(feats[s].obj is None for s in SIDES):
-            raise GraspError(Outcome.LOST_TARGET, "the object is not seen in both images")
+            self._phase(record, "acquiring")
+            feats, poses = await self.vergence.acquire(feats)
+            log.info("grasp=%s event=acquired head_poses=%d", record.id, poses)
+            if any(feats[s].obj is None for s in SIDES):
+                raise GraspError(Outcome.LOST_TARGET, "the object is not seen in both images")
+        self._phase(record, "searching")
         feats = await self._search(feats)
+        self._phase(record, "approaching")
         step = None
         for rep in range(1, p.max_repetitions + 1):
             obs = self._observation(feats)
@@ -385,6 +433,7 @@ class GraspLoop:
             record.repetitions.append(entry)
             self._emit("grasp_repetition", {"id": record.id, **entry})
             if step.reached:
+                self._phase(record, "grasping")
                 await self._ballistic(xyz, est.delta, feats)
                 return
             await self._move_by(step.command)
@@ -394,8 +443,9 @@ class GraspLoop:
             if await self.vergence.step_once(feats):
                 self.estimator.cameras_moved()
                 feats = await look(self.rig, time.monotonic(), self.features)
-            if not self._seen(feats):
+            if any(feats[s].gripper is None for s in SIDES):
                 raise GraspError(Outcome.LOST_TARGET, "the gripper left the view")
+            self._seen(feats)
         raise GraspError(
             Outcome.TIMED_OUT, f"reference point not reached in {p.max_repetitions} repetitions"
         )

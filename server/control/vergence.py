@@ -8,6 +8,7 @@ motion over the commanded angle.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 
@@ -41,12 +42,19 @@ class AxisLoop:
         self.learnt += 1
 
 
+PRIOR_GAIN_PX_PER_RAD = 1500.0
+"""The gains' starting guess, before any move has taught them: a 768-pixel-wide CCIR
+camera with the usual 6-8 mm lens sees about 29° across, some 1500 pixels per radian. A
+rough prior, not a calibration: the first move's image motion replaces it (a lens of half
+or twice that focal length costs one more step)."""
+
+
 @dataclass
 class CameraVergence:
     centre: tuple[float, float] = (384.0, 288.0)
     """Image centre: where the optical axis is taken to be."""
-    pan: AxisLoop = field(default_factory=lambda: AxisLoop(900.0))
-    tilt: AxisLoop = field(default_factory=lambda: AxisLoop(900.0))
+    pan: AxisLoop = field(default_factory=lambda: AxisLoop(PRIOR_GAIN_PX_PER_RAD))
+    tilt: AxisLoop = field(default_factory=lambda: AxisLoop(PRIOR_GAIN_PX_PER_RAD))
 
     def step(self, obj_uv: tuple[float, float]) -> tuple[float, float]:
         """(Δpan, Δtilt) in radians for the object seen at ``obj_uv``."""
@@ -60,3 +68,44 @@ class CameraVergence:
 
     def error_px(self, obj_uv: tuple[float, float]) -> float:
         return max(abs(obj_uv[0] - self.centre[0]), abs(obj_uv[1] - self.centre[1]))
+
+    def field_of_view_rad(self) -> tuple[float, float]:
+        """The view's width and height in radians, as the gains know them (the image is
+        twice the centre)."""
+        return (
+            2 * self.centre[0] / abs(self.pan.gain_px_per_rad),
+            2 * self.centre[1] / abs(self.tilt.gain_px_per_rad),
+        )
+
+
+def scan_pattern(
+    start: tuple[float, float],
+    step: tuple[float, float],
+    limits: dict[str, tuple[float, float]],
+    rings: int = 4,
+) -> list[tuple[float, float]]:
+    """Head poses for finding an object not in view: square rings around ``start`` (pan,
+    tilt in radians), ``step`` apart per axis, nearest ring first, inside ``limits``.
+
+    The step should be a little under the field of view (so the views overlap); the field
+    of view comes from the learnt gains (image size over pixels per radian), not from any
+    intrinsics."""
+    pan0, tilt0 = start
+    out: list[tuple[float, float]] = []
+    for ring in range(1, rings + 1):
+        for i in range(-ring, ring + 1):
+            for j in range(-ring, ring + 1):
+                if max(abs(i), abs(j)) != ring:
+                    continue
+                pan, tilt = pan0 + i * step[0], tilt0 + j * step[1]
+                lo_p, hi_p = limits.get("pan", (-math.inf, math.inf))
+                lo_t, hi_t = limits.get("tilt", (-math.inf, math.inf))
+                if lo_p <= pan <= hi_p and lo_t <= tilt <= hi_t:
+                    out.append((pan, tilt))
+    # Within a ring, the poses nearest the start first (a ring's corners last).
+    out.sort(key=lambda pt: (_ring(pt, start, step), math.hypot(pt[0] - pan0, pt[1] - tilt0)))
+    return out
+
+
+def _ring(pt: tuple[float, float], start: tuple[float, float], step: tuple[float, float]) -> int:
+    return round(max(abs(pt[0] - start[0]) / step[0], abs(pt[1] - start[1]) / step[1]))
