@@ -12,7 +12,7 @@
 
       GRASPD_RELIABILITY_JSON=/tmp/rel.json .venv/bin/pytest tests/test_reliability_*.py \
           tests/test_fuzz_*.py tests/test_load.py
-      .venv/bin/python tests/test_reliability_support.py /tmp/rel.json
+      .venv/bin/python tests/reliability_support.py /tmp/rel.json
 """
 
 from __future__ import annotations

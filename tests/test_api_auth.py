@@ -14,18 +14,18 @@ import urllib.request
 from pathlib import Path
 from typing import Any
 
+import api_support
 import pytest
-import test_api_support
-from test_api_support import AUTH, REGISTRY, TRANSPORTS, Caller, rest_path
+from api_support import AUTH, REGISTRY, TRANSPORTS, Caller, rest_path
 
 from server.api.auth import Auth
 from server.api.settings import ApiSettings
 from server.daemon.config import ServerConfig
 
 # The shared fixtures, bound under names that no test argument shadows.
-api_fixture = test_api_support.api_fixture
-make_client_fixture = test_api_support.make_client_fixture
-rig_fixture = test_api_support.rig_fixture
+api_fixture = api_support.api_fixture
+make_client_fixture = api_support.make_client_fixture
+rig_fixture = api_support.rig_fixture
 
 ROOT = Path(__file__).resolve().parents[1]
 MUTATING = sorted(e.method for e in REGISTRY if e.mutates)

@@ -6,15 +6,15 @@ from __future__ import annotations
 import re
 from typing import Any
 
-import test_api_support
-from test_api_support import REGISTRY
+import api_support
+from api_support import REGISTRY
 
 from server.api.openapi import document
 
 # The shared fixtures, bound under names that no test argument shadows.
-api_fixture = test_api_support.api_fixture
-make_client_fixture = test_api_support.make_client_fixture
-rig_fixture = test_api_support.rig_fixture
+api_fixture = api_support.api_fixture
+make_client_fixture = api_support.make_client_fixture
+rig_fixture = api_support.rig_fixture
 
 VERBS = {"get", "post", "put", "patch", "delete"}
 

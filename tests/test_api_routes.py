@@ -4,17 +4,17 @@ from __future__ import annotations
 
 import asyncio
 
+import api_support
 import pytest
-import test_api_support
-from test_api_support import AUTH, TRANSPORTS, Caller, ready
+from api_support import AUTH, TRANSPORTS, Caller, ready
 
 from server.daemon.config import DaemonConfig
 from server.daemon.supervisor import Supervisor
 
 # The shared fixtures, bound under names that no test argument shadows.
-api_fixture = test_api_support.api_fixture
-make_client_fixture = test_api_support.make_client_fixture
-rig_fixture = test_api_support.rig_fixture
+api_fixture = api_support.api_fixture
+make_client_fixture = api_support.make_client_fixture
+rig_fixture = api_support.rig_fixture
 
 
 @pytest.fixture(params=TRANSPORTS)

@@ -4,19 +4,19 @@ from __future__ import annotations
 
 import asyncio
 
+import api_support
 import cv2
 import numpy as np
 import pytest
-import test_api_support
-from test_api_support import AUTH, read_parts, until
+from api_support import AUTH, read_parts, until
 
 from server.api.context import API_STATE
 from server.api.overlay import parallelogram
 from server.pipeline.segmentation import Blob
 
 # The shared fixtures, bound under names that no test argument shadows.
-make_client_fixture = test_api_support.make_client_fixture
-rig_fixture = test_api_support.rig_fixture
+make_client_fixture = api_support.make_client_fixture
+rig_fixture = api_support.rig_fixture
 
 
 def decode(jpeg: bytes) -> np.ndarray:

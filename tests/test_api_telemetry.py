@@ -11,9 +11,9 @@ import struct
 import time
 from typing import Any
 
-import test_api_support
+import api_support
 from aiohttp import WSMsgType
-from test_api_support import AUTH, reply_to, until
+from api_support import AUTH, reply_to, until
 
 from server.api import telemetry
 from server.api.context import API_STATE
@@ -22,9 +22,9 @@ from server.api.messages import StateUpdate
 from server.api.telemetry import _StateUpdateText, merge_patch, pick
 
 # The shared fixtures, bound under names that no test argument shadows.
-api_fixture = test_api_support.api_fixture
-make_client_fixture = test_api_support.make_client_fixture
-rig_fixture = test_api_support.rig_fixture
+api_fixture = api_support.api_fixture
+make_client_fixture = api_support.make_client_fixture
+rig_fixture = api_support.rig_fixture
 
 
 async def subscribe(ws: Any, id_: int = 1, **params: Any) -> dict[str, Any]:

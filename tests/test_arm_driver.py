@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import pytest_asyncio
 
-from server.devices.arm.config import ArmConfig
-from server.devices.arm.driver import MovemasterArm
+from server.devices.arm.movemaster.config import ArmConfig
+from server.devices.arm.movemaster.driver import MovemasterArm
 from server.devices.errors import (
     DeviceError,
     DeviceReportedError,

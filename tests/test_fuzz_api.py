@@ -21,8 +21,8 @@ import schemathesis
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.errors import Unsatisfiable
+from reliability_support import MOVERS, BackgroundDaemon, record, rig_config, serve_api
 from schemathesis import GenerationMode
-from test_reliability_support import MOVERS, BackgroundDaemon, record, rig_config, serve_api
 
 from server.api.app import registry
 from server.api.websocket import MAX_MESSAGE_BYTES

@@ -20,21 +20,21 @@ from typing import Any
 import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
-from test_reliability_support import record
+from reliability_support import record
 
-from server.devices.arm.config import ArmConfig
-from server.devices.arm.driver import MovemasterArm
+from server.devices.arm.movemaster.config import ArmConfig
+from server.devices.arm.movemaster.driver import MovemasterArm
 from server.devices.errors import (
     DeviceDisconnected,
     DeviceReportedError,
     ProtocolError,
 )
-from server.devices.ptu.config import PtuConfig
-from server.devices.ptu.driver import PanTiltUnit
-from server.devices.ptu.replies import classify
+from server.devices.ptu.dperception.config import PtuConfig
+from server.devices.ptu.dperception.driver import PanTiltUnit
+from server.devices.ptu.dperception.replies import classify
 from server.devices.serial_line import SerialConfig
-from server.devices.stand.config import StandConfig
-from server.devices.stand.driver import IselStand
+from server.devices.stand.isel.config import StandConfig
+from server.devices.stand.isel.driver import IselStand
 from server.sim.clock import SimClock
 from server.sim.emulators import isel_protocol, movemaster_protocol, ptu_protocol
 from server.sim.emulators.isel import IselEmulator

@@ -15,8 +15,8 @@ import pytest_asyncio
 from server.devices.errors import DeviceError, LimitError, NotReady
 from server.devices.events import DeviceState, EventBus, StateEvent
 from server.devices.serial_line import SerialConfig
-from server.devices.stand.config import StandConfig
-from server.devices.stand.driver import IselStand
+from server.devices.stand.isel.config import StandConfig
+from server.devices.stand.isel.driver import IselStand
 from server.sim.clock import SimClock
 from server.sim.emulators.isel import IselEmulator
 

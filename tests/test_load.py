@@ -17,7 +17,7 @@ import sys
 import time
 from typing import Any
 
-from test_reliability_support import daemon, percentile, record, rig_config, serve_api
+from reliability_support import daemon, percentile, record, rig_config, serve_api
 
 from server.control.grasp import Outcome
 

@@ -21,9 +21,9 @@ from server.devices.errors import (
     ProtocolError,
 )
 from server.devices.events import DeviceState
-from server.devices.ptu.config import PtuConfig
-from server.devices.ptu.driver import PanTiltUnit
-from server.devices.ptu.replies import Reply, classify
+from server.devices.ptu.dperception.config import PtuConfig
+from server.devices.ptu.dperception.driver import PanTiltUnit
+from server.devices.ptu.dperception.replies import Reply, classify
 from server.devices.serial_line import SerialConfig
 from server.sim.emulators.ptu import PtuEmulator
 

@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 from aiohttp import WSServerHandshakeError
-from test_reliability_support import MOVERS, daemon, record
+from reliability_support import MOVERS, daemon, record
 
 from server.api.app import make_app, registry
 from server.api.openapi import document

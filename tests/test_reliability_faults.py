@@ -4,7 +4,7 @@ injected during a grasp's approach.
 In every cell: the daemon stays up, the grasp ends ``faulted`` naming the device, every device
 stops, the API reports the fault and keeps it latched after the cause has gone, and after
 ``POST reset`` a grasp succeeds again. Each cell writes a row for docs/reliability.md (see
-test_reliability_support).
+reliability_support).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import time
 from typing import Any
 
 import pytest
-from test_reliability_support import (
+from reliability_support import (
     CAMERAS,
     SERIAL,
     TxRecorder,

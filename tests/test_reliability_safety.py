@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_reliability_support import (
+from reliability_support import (
     MOVERS,
     BackgroundDaemon,
     TxRecorder,

@@ -22,11 +22,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
-from server.devices.arm.config import ArmConfig
+from server.devices.arm.movemaster.config import ArmConfig
 from server.devices.camera.config import CameraConfig
-from server.devices.ptu.config import PtuConfig
+from server.devices.ptu.dperception.config import PtuConfig
 from server.devices.serial_line import SerialConfig
-from server.devices.stand.config import StandConfig
+from server.devices.stand.isel.config import StandConfig
 
 T = TypeVar("T")
 

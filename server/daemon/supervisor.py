@@ -146,9 +146,9 @@ class Supervisor:
     async def _build(self) -> list[Device]:
         # Drivers are imported here, not at the top: the module stays importable (and its
         # tests runnable with fake devices) whatever state a driver package is in.
-        from server.devices.arm.driver import MovemasterArm
-        from server.devices.ptu.driver import PanTiltUnit
-        from server.devices.stand.driver import IselStand
+        from server.devices.arm.movemaster.driver import MovemasterArm
+        from server.devices.ptu.dperception.driver import PanTiltUnit
+        from server.devices.stand.isel.driver import IselStand
 
         cfg = self.config
         devices_cfg = cfg.devices

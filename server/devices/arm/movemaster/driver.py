@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 
 from server.devices.arm.base import ArmBase
-from server.devices.arm.config import ArmConfig
 from server.devices.arm.kinematics import in_workspace
+from server.devices.arm.movemaster.config import ArmConfig
 from server.devices.base import CommandResult, Gate
 from server.devices.errors import (
     DeviceError,

@@ -33,8 +33,8 @@ from server.devices.errors import (
 )
 from server.devices.events import EventBus
 from server.devices.ptu.base import PanTiltBase
-from server.devices.ptu.config import PtuConfig
-from server.devices.ptu.replies import Reply, reply_reader
+from server.devices.ptu.dperception.config import PtuConfig
+from server.devices.ptu.dperception.replies import Reply, reply_reader
 from server.devices.serial_line import SerialLine
 
 log = logging.getLogger("graspd.devices.ptu")

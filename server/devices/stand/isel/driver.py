@@ -37,7 +37,7 @@ from server.devices.errors import DeviceReportedError, LimitError, ProtocolError
 from server.devices.events import EventBus
 from server.devices.serial_line import Reader, SerialLine, read_exactly
 from server.devices.stand.base import AXIS_NAMES, StandBase
-from server.devices.stand.config import StandConfig
+from server.devices.stand.isel.config import StandConfig
 
 log = logging.getLogger("graspd.devices")
 
