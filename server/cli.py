@@ -200,6 +200,7 @@ async def _run_daemon(config: DaemonConfig) -> int:
     from aiohttp import web
 
     from server.api.app import make_app
+    from server.composition import rig_factory
     from server.daemon.control import ControlService
     from server.daemon.supervisor import Supervisor
 
@@ -208,7 +209,7 @@ async def _run_daemon(config: DaemonConfig) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
 
-    supervisor = Supervisor(config)
+    supervisor = Supervisor(config, build=rig_factory())
     control = ControlService(supervisor)
     control.install()
     runner: web.AppRunner | None = None

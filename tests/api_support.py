@@ -49,7 +49,7 @@ async def ready(sup: Supervisor, timeout: float = 30.0) -> None:
 @pytest.fixture(name="rig")
 async def rig_fixture():
     cfg = fast_config()
-    cfg.devices.arm = dataclasses.replace(cfg.devices.arm, move_timeout_s=3.0)
+    cfg.devices["arm"] = dataclasses.replace(cfg.devices["arm"], move_timeout_s=3.0)
     async with embedded_daemon(cfg) as rig:
         yield rig
 

@@ -55,10 +55,9 @@ def rig_config(
     cfg = DaemonConfig()
     cfg.rig.time_scale = time_scale
     d = cfg.devices
-    d.ptu_left = dataclasses.replace(d.ptu_left, timeout_s=timeout_s)
-    d.ptu_right = dataclasses.replace(d.ptu_right, timeout_s=timeout_s)
-    d.stand = dataclasses.replace(d.stand, timeout_s=timeout_s)
-    d.arm = dataclasses.replace(d.arm, timeout_s=timeout_s, move_timeout_s=arm_move_timeout_s)
+    for name in d:
+        d[name] = dataclasses.replace(d[name], timeout_s=timeout_s)
+    d["arm"] = dataclasses.replace(d["arm"], move_timeout_s=arm_move_timeout_s)
     c = cfg.cameras
     c.left = dataclasses.replace(c.left, frame_timeout_s=timeout_s)
     c.right = dataclasses.replace(c.right, frame_timeout_s=timeout_s)

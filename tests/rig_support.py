@@ -6,6 +6,7 @@ import asyncio
 import contextlib
 from collections.abc import AsyncIterator
 
+from server.composition import rig_factory
 from server.daemon.config import DaemonConfig
 from server.daemon.control import ControlService
 from server.daemon.supervisor import Supervisor
@@ -31,7 +32,7 @@ async def embedded_daemon(
     cfg: DaemonConfig | None = None,
 ) -> AsyncIterator[tuple[Supervisor, ControlService]]:
     """Supervisor and ControlService on the embedded rig, every device ready; closed after."""
-    sup = Supervisor(cfg or fast_config())
+    sup = Supervisor(cfg or fast_config(), build=rig_factory())
     ctl = ControlService(sup)
     ctl.install()
     await sup.start()

@@ -53,7 +53,7 @@ async def make(tmp_path: Path) -> AsyncIterator[MakeRig]:
             "poll_interval_s": 0.05,
         }
         settings.update(config)
-        arm = MovemasterArm(ArmConfig("arm", SerialConfig(port=path), **settings), bus)  # type: ignore[arg-type]
+        arm = MovemasterArm("arm", ArmConfig(serial=SerialConfig(port=path), **settings), bus)  # type: ignore[arg-type]
         made.append((emu, arm))
         await arm.start()
         await wait_for(lambda: arm.state in (DeviceState.READY, DeviceState.FAULTED))

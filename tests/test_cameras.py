@@ -56,7 +56,6 @@ async def until(cond: Callable[[], bool], timeout: float = 5.0) -> None:
 
 def config(**kw: object) -> CameraConfig:
     base: dict[str, object] = dict(
-        name="camera_left",
         source="fake",
         fps=100.0,
         frame_timeout_s=0.3,
@@ -74,7 +73,7 @@ async def sim_camera():
     bus = EventBus()
     events: list[StateEvent] = []
     bus.subscribe(events.append)
-    cam = InProcessCamera(config(), bus, source)
+    cam = InProcessCamera("camera_left", config(), bus, source)
     await cam.start()
     await until(lambda: cam.state == DeviceState.READY)
     yield cam, source, events
@@ -179,7 +178,7 @@ async def test_a_bad_frame_latches_the_fault_before_any_waiter_gets_it(sim_camer
 async def test_a_reset_starts_the_count_of_identical_frames_afresh():
     # A frozen run counted before a reset must not be finished by one more identical frame
     # grabbed before the cause was cleared (seen once in the fault matrix: "frozen: 13").
-    cam = InProcessCamera(config(frozen_after=10), EventBus(), FakeSource())
+    cam = InProcessCamera("camera_left", config(frozen_after=10), EventBus(), FakeSource())
     img = np.full((H, W), 120, np.uint8)
 
     def push(same: bool) -> None:
@@ -201,7 +200,7 @@ async def test_a_source_that_raises_is_a_camera_without_frames():
     def broken() -> np.ndarray:
         raise RuntimeError("renderer crashed")
 
-    cam = InProcessCamera(config(), EventBus(), broken)
+    cam = InProcessCamera("camera_left", config(), EventBus(), broken)
     await cam.start()
     try:
         await until(lambda: cam.state == DeviceState.FAULTED)
@@ -228,7 +227,9 @@ def write_clip(path: Path, n: int = 12) -> list[np.ndarray]:
 async def test_opencv_camera_replays_a_video_file_in_a_loop(tmp_path):
     clip = tmp_path / "clip.avi"
     write_clip(clip, n=6)
-    cam = OpenCvCamera(config(source=str(clip), fps=50.0, frame_timeout_s=2.0), EventBus())
+    cam = OpenCvCamera(
+        "camera_left", config(source=str(clip), fps=50.0, frame_timeout_s=2.0), EventBus()
+    )
     await cam.start()
     try:
         await until(lambda: cam.state == DeviceState.READY)
@@ -245,7 +246,7 @@ async def test_opencv_camera_replays_a_video_file_in_a_loop(tmp_path):
 
 
 async def test_opencv_camera_that_cannot_open_latches(tmp_path):
-    cam = OpenCvCamera(config(source=str(tmp_path / "missing.avi")), EventBus())
+    cam = OpenCvCamera("camera_left", config(source=str(tmp_path / "missing.avi")), EventBus())
     await cam.start()
     try:
         await until(lambda: cam.state == DeviceState.FAULTED)
@@ -284,7 +285,7 @@ async def mjpeg_server(stop: asyncio.Event) -> tuple[web.AppRunner, str]:
 async def test_opencv_camera_reads_an_mjpeg_http_stream():
     stop = asyncio.Event()
     runner, url = await mjpeg_server(stop)
-    cam = OpenCvCamera(config(source=url, fps=25.0, frame_timeout_s=1.0), EventBus())
+    cam = OpenCvCamera("camera_left", config(source=url, fps=25.0, frame_timeout_s=1.0), EventBus())
     await cam.start()
     try:
         await until(lambda: cam.state == DeviceState.READY, timeout=10.0)
@@ -306,7 +307,10 @@ async def test_in_process_camera_on_the_sim_rig_sees_its_camera_faults():
     sim = pytest.importorskip("server.sim.rig")
     rig = sim.SimRig(seed=0)
     cam = InProcessCamera(
-        config(fps=50.0, frame_timeout_s=0.5), EventBus(), lambda: rig.camera_frame("left")
+        "camera_left",
+        config(fps=50.0, frame_timeout_s=0.5),
+        EventBus(),
+        lambda: rig.camera_frame("left"),
     )
     await cam.start()
     try:

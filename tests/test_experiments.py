@@ -8,11 +8,11 @@ from pathlib import Path
 import pytest
 
 from server.cli import main
-from server.daemon.config import ConfigError, load_dataclass
 from server.experiments.report import summarise
 from server.experiments.runner import Job, run_jobs
-from server.experiments.scenario import Scenario, sample_trial, trials
+from server.experiments.scenario import Scenario, load_scenario, sample_trial, trials
 from server.experiments.trial import DISTURBANCES
+from server.tables import ConfigError
 
 
 def test_table1_prints_the_papers_layout_and_writes_json(tmp_path: Path, capsys) -> None:
@@ -77,13 +77,13 @@ def test_each_disturbance_is_survived_by_adaptive(kind: str) -> None:
 def test_scenario_file_overrides_and_refuses_unknown_keys(tmp_path: Path) -> None:
     good = tmp_path / "s.toml"
     good.write_text("[ranges]\nobject_z_mm = [30.0, 40.0]\n[protocol]\nd_x_mm = 35.0\n")
-    sc = load_dataclass(Scenario, good)
+    sc = load_scenario(good)
     assert sc.ranges.object_z_mm == (30.0, 40.0) and sc.protocol.d_x_mm == 35.0
     assert sc.ranges.fx_px == Scenario().ranges.fx_px  # the rest keeps its defaults
     bad = tmp_path / "bad.toml"
     bad.write_text("[ranges]\nobject_zz_mm = [30.0, 40.0]\n")
     with pytest.raises(ConfigError, match="object_zz_mm"):
-        load_dataclass(Scenario, bad)
+        load_scenario(bad)
 
 
 def test_summary_counts_outcomes() -> None:

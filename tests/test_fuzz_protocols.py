@@ -148,7 +148,7 @@ def test_ptu_reply_classification_raises_only_protocol_errors(sent, line, query)
 @given(data=_replies(PTU_PIECES), query=st.booleans(), echo=st.booleans())
 def test_ptu_driver_parses_any_reply_into_its_own_errors(loop, data, query, echo) -> None:
     _count("ptu driver _tx/_query")
-    ptu = PanTiltUnit(PtuConfig("ptu_fuzz", _fuzz_port()))
+    ptu = PanTiltUnit("ptu_fuzz", PtuConfig(serial=_fuzz_port()))
     if echo:
         data = b"PP " + data
     call = (lambda: ptu._query("PP")) if query else (lambda: ptu._tx("PP1000"))
@@ -159,7 +159,7 @@ def test_ptu_driver_parses_any_reply_into_its_own_errors(loop, data, query, echo
 @given(data=_replies(ISEL_PIECES), position=st.booleans())
 def test_isel_driver_parses_any_reply_into_its_own_errors(loop, data, position) -> None:
     _count("isel driver replies")
-    stand = IselStand(StandConfig("stand_fuzz", _fuzz_port()))
+    stand = IselStand("stand_fuzz", StandConfig(serial=_fuzz_port()))
     call = stand._read_position if position else (lambda: stand._command("@07", 1.0))
     loop.run_until_complete(_parse(stand, data, call))
 
@@ -169,7 +169,7 @@ def test_isel_driver_parses_any_reply_into_its_own_errors(loop, data, position) 
 @example(data=b"1" + b"0" * 400 + b",0,0,0,0\r\n", where=True)  # a float that overflows
 def test_arm_driver_parses_any_reply_into_its_own_errors(loop, data, where) -> None:
     _count("arm driver WH/ER")
-    arm = MovemasterArm(ArmConfig("arm_fuzz", _fuzz_port()))
+    arm = MovemasterArm("arm_fuzz", ArmConfig(serial=_fuzz_port()))
     call = arm._where if where else (lambda: arm._check_error(1.0, "ER"))
     loop.run_until_complete(_parse(arm, data, call))
     if arm._pose is not None:  # a pose taken from the reply is a real one

@@ -18,7 +18,7 @@ from server.pipeline.features import extract
 async def daemon():
     cfg = fast_config()
     # A dead arm is found out in seconds, not the default 30.
-    cfg.devices.arm = dataclasses.replace(cfg.devices.arm, move_timeout_s=3.0)
+    cfg.devices["arm"] = dataclasses.replace(cfg.devices["arm"], move_timeout_s=3.0)
     async with embedded_daemon(cfg) as rig:
         yield rig
 

@@ -51,7 +51,7 @@ async def make(tmp_path: Path) -> AsyncIterator[MakeRig]:
             "poll_interval_s": 0.05,
         }
         settings.update(config)
-        stand = IselStand(StandConfig("stand", SerialConfig(port=path), **settings), bus)
+        stand = IselStand("stand", StandConfig(serial=SerialConfig(port=path), **settings), bus)
         made.append((emu, stand))
         await stand.start()
         await wait_for(lambda: stand.state in (DeviceState.READY, DeviceState.FAULTED))
@@ -136,7 +136,7 @@ async def test_motion_refused_until_homed(tmp_path: Path) -> None:
     emu = IselEmulator(SimClock(0))
     emu.faults.set("no_answer")
     path = await emu.start(tmp_path / "stand")
-    stand = IselStand(StandConfig("stand", SerialConfig(port=path), timeout_s=0.2))
+    stand = IselStand("stand", StandConfig(serial=SerialConfig(port=path), timeout_s=0.2))
     try:
         with pytest.raises(NotReady):
             await stand.move_to(left_mm=10.0)  # not even connected yet

@@ -54,7 +54,7 @@ async def make(tmp_path: Path) -> AsyncIterator[MakeRig]:
                 await raw.read_for(0.05)
                 await raw.close()
             options: dict[str, Any] = {"timeout_s": 0.3, "poll_interval_s": 0.05, **cfg}
-            ptu = PanTiltUnit(PtuConfig("ptu_test", SerialConfig(emu.path), **options))
+            ptu = PanTiltUnit("ptu_test", PtuConfig(serial=SerialConfig(emu.path), **options))
             await ptu.start()
             stack.push_async_callback(ptu.close)
             await wait_until(lambda: ptu.state == DeviceState.READY)

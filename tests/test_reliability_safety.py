@@ -40,6 +40,7 @@ from reliability_support import (
 
 from server.api.app import make_app
 from server.api.settings import ApiSettings
+from server.composition import rig_factory
 from server.control import loops
 from server.control.grasp import GraspParams, Outcome, approach_step, ballistic_plan
 from server.control.loops import GraspError, GraspLoop
@@ -348,9 +349,9 @@ async def test_no_motion_before_homing_is_done(aiohttp_client) -> None:
     cfg = rig_config(1.0)
     cfg.control.vergence_at_start = True  # it tries to move the heads all along
     for side in ("ptu_left", "ptu_right"):
-        setattr(cfg.devices, side, _replace(getattr(cfg.devices, side), reset_on_home=True))
+        cfg.devices[side] = _replace(cfg.devices[side], reset_on_home=True)
     rig = SimRig(seed=0, time_scale=1.0, stand_axes_mm=(100.0, 100.0, 300.0))
-    sup = Supervisor(cfg, rig=rig)
+    sup = Supervisor(cfg, build=rig_factory(rig))
     from server.daemon.control import ControlService
 
     ctl = ControlService(sup)

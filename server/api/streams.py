@@ -23,6 +23,7 @@ from server.api.errors import ApiError, unauthorized
 from server.api.overlay import overlay
 from server.api.registry import Param
 from server.daemon.supervisor import Supervisor
+from server.devices import names
 from server.devices.camera.base import CameraBase
 from server.devices.camera.frame import Frame
 from server.devices.errors import DeviceTimeout, NotReady
@@ -153,9 +154,9 @@ class CameraStreams:
         self.encoders: dict[tuple[str, bool], Encoder] = {}
 
     def encoder(self, side: str, with_overlay: bool) -> Encoder:
-        camera = self._supervisor.devices.get(f"camera_{side}")
-        if not isinstance(camera, CameraBase):
-            raise ApiError(503, "not_ready", f"the rig has no camera_{side}")
+        camera = self._supervisor.find(names.camera(side), CameraBase)
+        if camera is None:
+            raise ApiError(503, "not_ready", f"the rig has no {names.camera(side)}")
         key = (side, with_overlay)
         enc = self.encoders.get(key)
         if enc is None or enc.camera is not camera:

@@ -91,6 +91,7 @@ def estimate_step(scene: Scene, calls: int) -> dict[str, Any]:
 
 
 async def _grasp(seed: int, time_scale: float, timeout_s: float) -> dict[str, Any]:
+    from server.composition import rig_factory
     from server.daemon.config import DaemonConfig
     from server.daemon.control import ControlService
     from server.daemon.supervisor import Supervisor
@@ -98,7 +99,7 @@ async def _grasp(seed: int, time_scale: float, timeout_s: float) -> dict[str, An
     cfg = DaemonConfig()
     cfg.rig.seed = seed
     cfg.rig.time_scale = time_scale
-    sup = Supervisor(cfg)
+    sup = Supervisor(cfg, build=rig_factory())
     ctl = ControlService(sup)
     ctl.install()
     t0 = time.monotonic()

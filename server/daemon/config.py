@@ -1,50 +1,37 @@
 """The daemon's configuration: one TOML file, loaded strictly into typed dataclasses.
 
-``build`` is a generic loader: it overlays a TOML table on a dataclass (or on a default
-instance of it), checks every value against the field's annotation and refuses keys it
-does not know, naming the key, the table and the file. A misspelt key is an error rather
-than a silently ignored setting: on a rig that moves, a default taken by mistake is a
-hazard.
+``server.tables`` converts it (msgspec, strict) and refuses keys it does not know, naming
+the key, the table and the file. A section is a dataclass and a field of ``DaemonConfig``;
+a device is a ``[devices.<name>]`` table whose ``type`` (``server.devices.registry``) picks
+its settings dataclass and driver. The table's key is the device's name everywhere: in the
+API, the event log and the ports file.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import difflib
-import enum
 import json
 import os
-import tomllib
-import types
-import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Any, Literal
 
-from server.devices.arm.movemaster.config import ArmConfig
+from server.devices import names
 from server.devices.camera.config import CameraConfig
-from server.devices.ptu.dperception.config import PtuConfig
+from server.devices.registry import TYPES, device_type
 from server.devices.serial_line import SerialConfig
-from server.devices.stand.isel.config import StandConfig
+from server.tables import ConfigError, Invalid, convert, read_toml
 
-T = TypeVar("T")
+__all__ = ["ConfigError", "DaemonConfig", "load_config", "parse_config"]
 
-SERIAL_DEVICES = ("ptu_left", "ptu_right", "stand", "arm")
-CAMERA_SIDES = ("left", "right")
-
-
-class ConfigError(ValueError):
-    """A configuration that cannot be used; the message names the file and the key."""
-
-    def __init__(self, file: str | os.PathLike[str], message: str) -> None:
-        self.file = str(file)
-        self.detail = message
-        super().__init__(f"config error in {file}: {message}")
-
-
-class _Invalid(Exception):
-    """Raised while building; ``load`` adds the file name."""
+DEFAULT_DEVICES: dict[str, str] = dict(
+    zip(names.SERIAL, ("dperception", "dperception", "isel", "movemaster"), strict=True)
+)
+"""The rig of the paper, name -> type: what ``[devices]`` holds when the file says nothing.
+A table under one of these names without ``type`` keeps the default's type and settings."""
+CAMERA_SIDES = names.SIDES
+camera_name = names.camera
 
 
 # -- the configuration --------------------------------------------------------------------
@@ -82,30 +69,19 @@ class RigConfig:
     ports_file: str | None = None
     """JSON written by ``graspd sim``: its pty paths and camera URLs fill the serial ports and
     camera sources. Relative to the config file's folder; ``~`` and ``$VARS`` expand."""
-    sim_control: str | None = None
-    """The external simulator's control URL (from the ports file's ``control``)."""
+    sim_control: str | None = field(default=None, init=False)
+    """The external simulator's control URL: from the ports file's ``control``, never set in
+    the file itself (not an ``__init__`` field, so the loader refuses the key)."""
 
 
-def _serial(**kw: Any) -> SerialConfig:
-    # No port: the embedded rig and a ports file fill it in; otherwise it must be set.
-    return SerialConfig(port="", **kw)
-
-
-@dataclass
-class DevicesConfig:
-    ptu_left: PtuConfig = field(default_factory=lambda: PtuConfig("ptu_left", _serial()))
-    ptu_right: PtuConfig = field(default_factory=lambda: PtuConfig("ptu_right", _serial()))
-    stand: StandConfig = field(default_factory=lambda: StandConfig("stand", _serial()))
-    arm: ArmConfig = field(
-        # The real Movemaster's framing; the simulators' ptys always run 8N1.
-        default_factory=lambda: ArmConfig("arm", _serial(bytesize=7, parity="E", stopbits=2))
-    )
+def default_devices() -> dict[str, Any]:
+    return {name: device_type(kind).config() for name, kind in DEFAULT_DEVICES.items()}
 
 
 @dataclass
 class CamerasConfig:
-    left: CameraConfig = field(default_factory=lambda: CameraConfig("camera_left", "0"))
-    right: CameraConfig = field(default_factory=lambda: CameraConfig("camera_right", "1"))
+    left: CameraConfig = field(default_factory=lambda: CameraConfig(source="0"))
+    right: CameraConfig = field(default_factory=lambda: CameraConfig(source="1"))
 
 
 @dataclass
@@ -165,32 +141,23 @@ class FoxgloveConfig:
 class DaemonConfig:
     server: ServerConfig = field(default_factory=ServerConfig)
     rig: RigConfig = field(default_factory=RigConfig)
-    devices: DevicesConfig = field(default_factory=DevicesConfig)
+    devices: dict[str, Any] = field(default_factory=default_devices)
+    """Name -> the settings dataclass of its type (``type`` says which)."""
     cameras: CamerasConfig = field(default_factory=CamerasConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
     viz: VizConfig = field(default_factory=VizConfig)
     recording: RecordingConfig = field(default_factory=RecordingConfig)
     foxglove: FoxgloveConfig = field(default_factory=FoxgloveConfig)
-    path: str | None = field(default=None, compare=False)
+    path: str | None = field(default=None, init=False, compare=False)
     """The file it was loaded from (None: built-in defaults); not a key of the file."""
 
     def serial_configs(self) -> dict[str, SerialConfig]:
-        d = self.devices
+        """The devices on a serial line, by name."""
         return {
-            "ptu_left": d.ptu_left.serial,
-            "ptu_right": d.ptu_right.serial,
-            "stand": d.stand.serial,
-            "arm": d.arm.serial,
+            name: cfg.serial
+            for name, cfg in self.devices.items()
+            if isinstance(getattr(cfg, "serial", None), SerialConfig)
         }
-
-
-# Names are the tables': the API, the event log and the ports file all key on them.
-_FIXED = {
-    **{f"devices.{n}.name": "the device's name is its table's" for n in SERIAL_DEVICES},
-    **{f"cameras.{s}.name": f"the camera's name is camera_{s}" for s in CAMERA_SIDES},
-    "rig.sim_control": "it comes from the ports_file",
-    "path": "it is the config file's own path",
-}
 
 
 # -- loading -----------------------------------------------------------------------------------
@@ -198,17 +165,7 @@ _FIXED = {
 
 def load_config(path: str | os.PathLike[str]) -> DaemonConfig:
     """Read, check and complete a config file; raises ConfigError naming the file."""
-    path = Path(path)
-    try:
-        with path.open("rb") as f:
-            data = tomllib.load(f)
-    except FileNotFoundError:
-        raise ConfigError(path, "no such file") from None
-    except OSError as e:
-        raise ConfigError(path, f"cannot read: {e.strerror or e}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(path, f"not valid TOML: {e}") from None
-    return parse_config(data, path)
+    return parse_config(read_toml(path), path)
 
 
 def parse_config(
@@ -216,29 +173,38 @@ def parse_config(
 ) -> DaemonConfig:
     """Build a DaemonConfig from a parsed TOML document (``path`` names it in errors)."""
     try:
-        config = build(DaemonConfig, data, base=DaemonConfig(), fixed=_FIXED)
+        rest = {k: v for k, v in data.items() if k != "devices"}
+        config = convert(DaemonConfig, rest, base=DaemonConfig())
+        config.devices = _devices(data.get("devices", {}))
         _check_rig(config, data)
         if config.rig.ports_file is not None:
             config = _apply_ports_file(config, data, Path(path).parent)
-    except _Invalid as e:
+    except Invalid as e:
         raise ConfigError(path, str(e)) from None
     config.path = str(path)
     return config
 
 
-def load_dataclass(cls: type[T], path: str | os.PathLike[str]) -> T:
-    """Any typed settings dataclass from a TOML file, as strict as the daemon's config."""
-    path = Path(path)
-    try:
-        with path.open("rb") as f:
-            data = tomllib.load(f)
-        return build(cls, data, base=cls())
-    except FileNotFoundError:
-        raise ConfigError(path, "no such file") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(path, f"not valid TOML: {e}") from None
-    except _Invalid as e:
-        raise ConfigError(path, str(e)) from None
+def _devices(tables: Any) -> dict[str, Any]:
+    """Each ``[devices.<name>]`` table over the default of its name, if it has the same type."""
+    if not isinstance(tables, Mapping):
+        raise Invalid("key 'devices' at the top level must be a table")
+    devices = default_devices()
+    for name, table in tables.items():
+        if not isinstance(table, Mapping):
+            raise Invalid(f"key '{name}' in [devices] must be a table")
+        default = devices.get(name)
+        kind = table.get("type", default.type if default is not None else None)
+        if not isinstance(kind, str):
+            known = ", ".join(sorted(TYPES))
+            raise Invalid(f"[devices.{name}] needs a 'type' (one of {known})")
+        try:
+            cls = device_type(kind).config
+        except KeyError as e:
+            raise Invalid(f"key 'type' in [devices.{name}]: {e.args[0]}") from None
+        base = default if default is not None and default.type == kind else cls()
+        devices[name] = convert(cls, table, base=base, table=f"devices.{name}")
+    return devices
 
 
 def _explicit(data: Mapping[str, Any], *keys: str) -> bool:
@@ -251,28 +217,29 @@ def _explicit(data: Mapping[str, Any], *keys: str) -> bool:
     return True
 
 
-def _port_keys() -> list[tuple[str, tuple[str, ...]]]:
+def _port_keys(config: DaemonConfig) -> list[tuple[str, tuple[str, ...]]]:
+    """Ports-file key -> where the config holds it, for every serial device and camera."""
     keys: list[tuple[str, tuple[str, ...]]]
-    keys = [(n, ("devices", n, "serial", "port")) for n in SERIAL_DEVICES]
-    keys += [(f"camera_{s}", ("cameras", s, "source")) for s in CAMERA_SIDES]
+    keys = [(n, ("devices", n, "serial", "port")) for n in config.serial_configs()]
+    keys += [(camera_name(s), ("cameras", s, "source")) for s in CAMERA_SIDES]
     return keys
 
 
 def _check_rig(config: DaemonConfig, data: Mapping[str, Any]) -> None:
     rig = config.rig
     if rig.time_scale < 0:
-        raise _Invalid("key 'time_scale' in [rig] must be >= 0")
+        raise Invalid("key 'time_scale' in [rig] must be >= 0")
     if not config.control.watchdog_stall_s > 0:
-        raise _Invalid("key 'watchdog_stall_s' in [control] must be > 0")
+        raise Invalid("key 'watchdog_stall_s' in [control] must be > 0")
     if not 0 <= config.server.port <= 65535:
-        raise _Invalid("key 'port' in [server] must be 0-65535")
+        raise Invalid("key 'port' in [server] must be 0-65535")
     if rig.simulated:
         if rig.ports_file is not None:
-            raise _Invalid("[rig] has a ports_file but simulated = true; set simulated = false")
-        given = [".".join(k[:-1]) for _, k in _port_keys() if _explicit(data, *k)]
+            raise Invalid("[rig] has a ports_file but simulated = true; set simulated = false")
+        given = [".".join(k[:-1]) for _, k in _port_keys(config) if _explicit(data, *k)]
         if given:
             # Ports given but simulated left at its default: most likely a forgotten line.
-            raise _Invalid(
+            raise Invalid(
                 f"[{given[0]}] sets a port or source, but [rig] simulated is true (the default);"
                 " set simulated = false to use real ports"
             )
@@ -280,7 +247,29 @@ def _check_rig(config: DaemonConfig, data: Mapping[str, Any]) -> None:
     if rig.ports_file is None:
         for name, serial in config.serial_configs().items():
             if not serial.port:
-                raise _Invalid(f"missing key 'port' in [devices.{name}.serial]")
+                raise Invalid(f"missing key 'port' in [devices.{name}.serial]")
+
+
+def on_ports(config: DaemonConfig, ports: Mapping[str, str]) -> DaemonConfig:
+    """A copy with every serial device on the simulator's pty of its name (8N1: a pty cannot
+    hold parity, whatever a real device's framing) and each camera on its stream, if given."""
+    devices = dict(config.devices)
+    for name in config.serial_configs():
+        cfg = devices[name]
+        serial = dataclasses.replace(
+            cfg.serial, port=ports[name], bytesize=8, parity="N", stopbits=1
+        )
+        devices[name] = dataclasses.replace(cfg, serial=serial)
+    sources = {s: ports[camera_name(s)] for s in CAMERA_SIDES if camera_name(s) in ports}
+    cameras = dataclasses.replace(
+        config.cameras,
+        **{
+            s: dataclasses.replace(getattr(config.cameras, s), source=v) for s, v in sources.items()
+        },
+    )
+    out = dataclasses.replace(config, devices=devices, cameras=cameras)
+    out.path = config.path  # not an __init__ field: replace does not carry it
+    return out
 
 
 def _apply_ports_file(
@@ -293,229 +282,19 @@ def _apply_ports_file(
     try:
         ports = json.loads(ports_path.read_text())
     except FileNotFoundError:
-        raise _Invalid(f"ports_file {ports_path} not found (is `graspd sim` running?)") from None
+        raise Invalid(f"ports_file {ports_path} not found (is `graspd sim` running?)") from None
     except (OSError, ValueError) as e:
-        raise _Invalid(f"ports_file {ports_path} is not readable JSON: {e}") from None
+        raise Invalid(f"ports_file {ports_path} is not readable JSON: {e}") from None
     if not isinstance(ports, dict):
-        raise _Invalid(f"ports_file {ports_path} must hold a JSON object")
-    for key, dotted in _port_keys():
+        raise Invalid(f"ports_file {ports_path} must hold a JSON object")
+    for key, dotted in _port_keys(config):
         if _explicit(data, *dotted):
             where = ".".join(dotted[:-1])
-            raise _Invalid(
+            raise Invalid(
                 f"key '{dotted[-1]}' in [{where}] is also given by the ports_file; remove one"
             )
         if not isinstance(ports.get(key), str):
-            raise _Invalid(f"ports_file {ports_path} lacks a string '{key}'")
+            raise Invalid(f"ports_file {ports_path} lacks a string '{key}'")
     control = ports.get("control")
-    d, c = config.devices, config.cameras
-
-    def port(cfg: Any, key: str) -> Any:
-        # The simulators' ends are ptys, which cannot hold parity: always 8N1 there.
-        serial = dataclasses.replace(
-            cfg.serial, port=ports[key], bytesize=8, parity="N", stopbits=1
-        )
-        return dataclasses.replace(cfg, serial=serial)
-
-    return dataclasses.replace(
-        config,
-        rig=dataclasses.replace(
-            config.rig, sim_control=control if isinstance(control, str) else None
-        ),
-        devices=DevicesConfig(
-            ptu_left=port(d.ptu_left, "ptu_left"),
-            ptu_right=port(d.ptu_right, "ptu_right"),
-            stand=port(d.stand, "stand"),
-            arm=port(d.arm, "arm"),
-        ),
-        cameras=CamerasConfig(
-            left=dataclasses.replace(c.left, source=ports["camera_left"]),
-            right=dataclasses.replace(c.right, source=ports["camera_right"]),
-        ),
-    )
-
-
-# -- the generic loader -------------------------------------------------------------------------
-
-
-def build(
-    cls: type[T],
-    data: Mapping[str, Any],
-    *,
-    base: T | None = None,
-    table: str = "",
-    fixed: Mapping[str, str] | None = None,
-) -> T:
-    """A ``cls`` from the table ``data``, overlaid on ``base`` when given.
-
-    Fields the table leaves out keep ``base``'s value, else the field's default; a field
-    with neither is a missing key. ``fixed`` maps dotted keys that may not be set to why.
-    Raises ``_Invalid`` with a message naming the key and the table.
-    """
-    fixed = fixed or {}
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}  # type: ignore[arg-type]
-    where = f"in [{table}]" if table else "at the top level"
-    for key in data:
-        dotted = f"{table}.{key}" if table else key
-        if key not in fields:
-            close = difflib.get_close_matches(key, list(fields), n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
-            raise _Invalid(f"unknown key '{key}' {where}{hint}")
-        if dotted in fixed:
-            raise _Invalid(f"key '{key}' {where} cannot be set: {fixed[dotted]}")
-    kwargs: dict[str, Any] = {}
-    for name, f in fields.items():
-        current = getattr(base, name) if base is not None else _default(f)
-        if name in data:
-            kwargs[name] = _convert(hints[name], data[name], name, table, current, fixed)
-        elif current is not dataclasses.MISSING:
-            kwargs[name] = current
-        else:
-            raise _Invalid(f"missing key '{name}' {where}")
-    try:
-        return cls(**kwargs)
-    except (TypeError, ValueError) as e:
-        raise _Invalid(f"[{table}]: {e}" if table else str(e)) from None
-
-
-def _default(f: dataclasses.Field[Any]) -> Any:
-    if f.default is not dataclasses.MISSING:
-        return f.default
-    if f.default_factory is not dataclasses.MISSING:
-        return f.default_factory()
-    return dataclasses.MISSING
-
-
-_TOML_KINDS = {
-    bool: "a boolean",
-    int: "an integer",
-    float: "a float",
-    str: "a string",
-    list: "an array",
-    dict: "a table",
-}
-
-
-def _kind(value: Any) -> str:
-    kind = next((k for t, k in _TOML_KINDS.items() if isinstance(value, t)), None)
-    return kind or f"a {type(value).__name__}"
-
-
-def _shown(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 40 else text[:37] + "..."
-
-
-def _describe(tp: Any) -> str:
-    origin = typing.get_origin(tp)
-    if tp is bool:
-        return "true or false"
-    if tp is int:
-        return "an integer"
-    if tp is float:
-        return "a number"
-    if tp in (str, Path):
-        return "a string"
-    if origin is Literal:
-        return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
-    if isinstance(tp, type) and issubclass(tp, enum.Enum):
-        return "one of " + ", ".join(repr(m.value) for m in tp)
-    if dataclasses.is_dataclass(tp):
-        return "a table"
-    if origin in (tuple, list):
-        return "an array"
-    if origin is dict:
-        return "a table"
-    return str(tp)
-
-
-def _convert(
-    tp: Any,
-    value: Any,
-    key: str,
-    table: str,
-    current: Any,
-    fixed: Mapping[str, str],
-) -> Any:
-    where = f"in [{table}]" if table else "at the top level"
-    subtable = f"{table}.{key}" if table else key
-
-    def wrong() -> _Invalid:
-        return _Invalid(
-            f"key '{key}' {where} must be {_describe(tp)}, not {_kind(value)} ({_shown(value)})"
-        )
-
-    origin = typing.get_origin(tp)
-    if tp is Any:
-        return value
-    if origin in (typing.Union, types.UnionType):
-        options = [a for a in typing.get_args(tp) if a is not type(None)]
-        # TOML has no null: an optional key is simply left out.
-        if len(options) == 1:
-            return _convert(options[0], value, key, table, current, fixed)
-        for option in options:
-            try:
-                return _convert(option, value, key, table, current, fixed)
-            except _Invalid:
-                continue
-        raise wrong()
-    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
-        if not isinstance(value, Mapping):
-            raise wrong()
-        base = current if dataclasses.is_dataclass(current) else None
-        return build(tp, value, base=base, table=subtable, fixed=fixed)
-    if tp is bool:
-        if isinstance(value, bool):
-            return value
-        raise wrong()
-    if tp is int:
-        if isinstance(value, int) and not isinstance(value, bool):
-            return value
-        raise wrong()
-    if tp is float:
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            return float(value)
-        raise wrong()
-    if tp is str:
-        if isinstance(value, str):
-            return value
-        raise wrong()
-    if tp is Path:
-        if isinstance(value, str):
-            return Path(value)
-        raise wrong()
-    if origin is Literal:
-        if any(value == a and type(value) is type(a) for a in typing.get_args(tp)):
-            return value
-        raise wrong()
-    if isinstance(tp, type) and issubclass(tp, enum.Enum):
-        try:
-            return tp(value)
-        except ValueError:
-            raise wrong() from None
-    if origin in (tuple, list):
-        if not isinstance(value, list):
-            raise wrong()
-        args = typing.get_args(tp)
-        if origin is tuple and args and args[-1] is not Ellipsis:
-            if len(value) != len(args):
-                raise _Invalid(f"key '{key}' {where} must hold {len(args)} items, not {len(value)}")
-            item_types = list(args)
-        else:
-            item_types = [args[0] if args else Any] * len(value)
-        items = [
-            _convert(t, v, f"{key}[{i}]", table, dataclasses.MISSING, fixed)
-            for i, (t, v) in enumerate(zip(item_types, value, strict=True))
-        ]
-        return tuple(items) if origin is tuple else items
-    if origin is dict:
-        if not isinstance(value, Mapping):
-            raise wrong()
-        key_type, value_type = typing.get_args(tp) or (str, Any)
-        if key_type is not str:
-            raise _Invalid(f"key '{key}' {where}: unsupported key type {key_type}")
-        return {
-            k: _convert(value_type, v, k, subtable, dataclasses.MISSING, fixed)
-            for k, v in value.items()
-        }
-    raise _Invalid(f"key '{key}' {where} has a type the loader does not support: {tp}")
+    config.rig.sim_control = control if isinstance(control, str) else None
+    return on_ports(config, ports)

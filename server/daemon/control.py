@@ -30,6 +30,7 @@ from server.control.loops import (
 from server.daemon.config import ControlConfig
 from server.daemon.supervisor import Supervisor
 from server.daemon.watchdog import Watchdog
+from server.devices import names
 from server.devices.arm.base import ArmBase
 from server.devices.camera.base import CameraBase
 from server.devices.errors import NotReady
@@ -93,19 +94,12 @@ class ControlService:
     # -- the rig -----------------------------------------------------------------------------
 
     def handles(self) -> RigHandles:
-        d = self.supervisor.devices
-        arm, pl, pr = d.get("arm"), d.get("ptu_left"), d.get("ptu_right")
-        cl, cr = d.get("camera_left"), d.get("camera_right")
-        if not (
-            isinstance(arm, ArmBase)
-            and isinstance(pl, PanTiltBase)
-            and isinstance(pr, PanTiltBase)
-            and isinstance(cl, CameraBase)
-            and isinstance(cr, CameraBase)
-        ):
-            raise NotReady("the rig lacks an arm, two pan-tilt units or two cameras")
-        cameras = self.watchdog.cameras({"left": cl, "right": cr})  # they beat on each look
-        return RigHandles(arm, {"left": pl, "right": pr}, cameras)
+        sup = self.supervisor
+        arm = sup.device(names.ARM, ArmBase)
+        ptus = {s: sup.device(names.ptu(s), PanTiltBase) for s in names.SIDES}
+        cameras = {s: sup.device(names.camera(s), CameraBase) for s in names.SIDES}
+        # The cameras beat the watchdog on each look.
+        return RigHandles(arm, ptus, self.watchdog.cameras(cameras))
 
     def _watched(self) -> str | None:
         """The loop that moves devices now, for the watchdog."""

@@ -18,6 +18,7 @@ from typing import Any
 
 from server.daemon.control import ControlService, GraspBusy
 from server.daemon.supervisor import Supervisor
+from server.devices import names
 from server.devices.arm.base import ArmBase
 from server.devices.base import CommandResult
 from server.devices.errors import NotReady
@@ -56,22 +57,13 @@ class Operator:
         return self._home_task is not None and not self._home_task.done()
 
     def _ptu(self, side: str) -> PanTiltBase:
-        device = self.supervisor.devices.get(f"ptu_{side}")
-        if not isinstance(device, PanTiltBase):
-            raise NotReady(f"the rig has no ptu_{side}")
-        return device
+        return self.supervisor.device(names.ptu(side), PanTiltBase)
 
     def _stand(self) -> StandBase:
-        device = self.supervisor.devices.get("stand")
-        if not isinstance(device, StandBase):
-            raise NotReady("the rig has no stand")
-        return device
+        return self.supervisor.device(names.STAND, StandBase)
 
     def _arm(self) -> ArmBase:
-        device = self.supervisor.devices.get("arm")
-        if not isinstance(device, ArmBase):
-            raise NotReady("the rig has no arm")
-        return device
+        return self.supervisor.device(names.ARM, ArmBase)
 
     def _idle(self) -> None:
         running = self.control.running

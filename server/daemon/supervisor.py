@@ -1,5 +1,8 @@
 """The supervisor: owns the event bus, every device, the simulated rig and background tasks.
 
+It does not build the rig: a ``RigFactory`` (``server.composition.rig_factory``) does, from
+the config, and hands over the devices and, when simulated, the simulation they talk to.
+
 Safety is decided here and enforced at each device's gate, where bytes are written
 (``server.devices.base``): a device entering FAULTED drops what is queued for every device
 and halts them all; an emergency stop latches every mover and halts it at once. Until
@@ -11,28 +14,20 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import dataclasses
 import logging
-import shutil
-import tempfile
 import time
 from collections import deque
-from collections.abc import Callable, Coroutine, Iterable
+from collections.abc import Awaitable, Callable, Coroutine, Iterable
 from dataclasses import dataclass
-from functools import partial
-from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, TypeVar
 
-from server.daemon.config import DaemonConfig, DevicesConfig
+from server.daemon.config import DaemonConfig
 from server.devices.base import Device
-from server.devices.camera.inprocess import InProcessCamera
-from server.devices.camera.opencv import OpenCvCamera
 from server.devices.errors import NotReady
 from server.devices.events import DeviceState, EventBus, StateEvent
 from server.devices.ownership import MotionOwners
 
-if TYPE_CHECKING:
-    from server.sim.rig import SimRig
+D = TypeVar("D", bound=Device)
 
 log = logging.getLogger("graspd.supervisor")
 
@@ -47,6 +42,21 @@ TaskFactory = Callable[[], Coroutine[Any, Any, None]]
 
 class HomingUnderWay(NotReady):
     """Home asked for while devices are still homing (after a reset, or at start)."""
+
+
+@dataclass
+class BuiltRig:
+    """What a ``RigFactory`` hands the supervisor."""
+
+    devices: list[Device]
+    simulation: Any = None
+    """The simulated rig the devices talk to (None: real hardware): the API's ``sim.*``
+    endpoints and the 3-D view's truth layer read it; the control loops never do."""
+    close: Callable[[], Awaitable[None]] | None = None
+    """Stops what the factory started besides the devices (the simulation, its folder)."""
+
+
+RigFactory = Callable[[DaemonConfig, EventBus], Awaitable[BuiltRig]]
 
 
 @dataclass
@@ -67,16 +77,17 @@ class Supervisor:
         *,
         devices: Iterable[Device] | None = None,
         bus: EventBus | None = None,
-        rig: SimRig | None = None,
+        build: RigFactory | None = None,
     ) -> None:
-        """``devices``: use these instead of building them from the config (tests); they must
-        publish on ``bus``. ``rig``: the simulated rig to run when the config says simulated
-        (the experiment harness prepares each trial's); else one is made from the config."""
+        """``build`` makes the rig at start (``server.composition.rig_factory()``);
+        ``devices``: use these instead (tests), publishing on ``bus``. One of them is needed."""
         self.config = config or DaemonConfig()
         self.bus = bus or EventBus()
         self.devices: dict[str, Device] = {}
-        self.rig: SimRig | None = None
-        self._given_rig = rig
+        self.rig: Any = None
+        """The simulation the devices talk to (``BuiltRig.simulation``); None on hardware."""
+        self._build = build
+        self._close_rig: Callable[[], Awaitable[None]] | None = None
         self._given = list(devices) if devices is not None else None
         self._events: deque[StateEvent] = deque(maxlen=EVENT_LOG_SIZE)
         self._last_fault: dict[str, dict[str, Any]] = {}
@@ -85,7 +96,6 @@ class Supervisor:
         self._tasks: dict[str, _Task] = {}
         self._side_tasks: set[asyncio.Task[Any]] = set()
         self._unsubscribe: Callable[[], None] | None = None
-        self._workdir: Path | None = None
         self._started = False
         self.owners = MotionOwners()
         """Who drives which device: a grasp, the vergence loop or the operator."""
@@ -97,7 +107,14 @@ class Supervisor:
             return
         self._unsubscribe = self.bus.subscribe(self._on_event)
         try:
-            devices = self._given if self._given is not None else await self._build()
+            if self._given is not None:
+                devices = self._given
+            elif self._build is not None:
+                built = await self._build(self.config, self.bus)
+                self.rig, self._close_rig = built.simulation, built.close
+                devices = built.devices
+            else:
+                raise RuntimeError("a Supervisor needs devices or a rig factory to start")
             self.devices = {d.name: d for d in devices}
             for device in devices:
                 device.interlock = self.interlock
@@ -131,59 +148,30 @@ class Supervisor:
         for device, result in zip(self.devices.values(), results, strict=True):
             if isinstance(result, BaseException):
                 log.error("device=%s event=close_failed error=%s", device.name, repr(result))
-        if self.rig is not None:
+        close_rig, self._close_rig = self._close_rig, None
+        self.rig = None
+        if close_rig is not None:
             with contextlib.suppress(Exception):
-                await self.rig.close()
-            self.rig = None
+                await close_rig()
         if self._unsubscribe is not None:
             self._unsubscribe()
             self._unsubscribe = None
-        if self._workdir is not None:
-            shutil.rmtree(self._workdir, ignore_errors=True)
-            self._workdir = None
         log.info("event=closed")
 
-    async def _build(self) -> list[Device]:
-        # Drivers are imported here, not at the top: the module stays importable (and its
-        # tests runnable with fake devices) whatever state a driver package is in.
-        from server.devices.arm.movemaster.driver import MovemasterArm
-        from server.devices.ptu.dperception.driver import PanTiltUnit
-        from server.devices.stand.isel.driver import IselStand
-
-        cfg = self.config
-        devices_cfg = cfg.devices
-        cameras: list[Device]
-        if cfg.rig.simulated:
-            from server.sim.rig import SimRig
-
-            self._workdir = Path(tempfile.mkdtemp(prefix="graspd-rig-"))
-            self.rig = self._given_rig or SimRig(
-                seed=cfg.rig.seed,
-                time_scale=cfg.rig.time_scale,
-                render_process=cfg.rig.render_process,
-            )
-            ports = await self.rig.start(self._workdir)
-            devices_cfg = _on_ports(devices_cfg, ports)
-            cameras = [
-                InProcessCamera(cfg.cameras.left, self.bus, partial(self.rig.camera_frame, "left")),
-                InProcessCamera(
-                    cfg.cameras.right, self.bus, partial(self.rig.camera_frame, "right")
-                ),
-            ]
-        else:
-            cameras = [
-                OpenCvCamera(cfg.cameras.left, self.bus),
-                OpenCvCamera(cfg.cameras.right, self.bus),
-            ]
-        return [
-            PanTiltUnit(devices_cfg.ptu_left, self.bus),
-            PanTiltUnit(devices_cfg.ptu_right, self.bus),
-            IselStand(devices_cfg.stand, self.bus),
-            MovemasterArm(devices_cfg.arm, self.bus),
-            *cameras,
-        ]
-
     # -- state ------------------------------------------------------------------------------------
+
+    def find(self, name: str, contract: type[D]) -> D | None:
+        """The device called ``name`` if the rig has one that keeps ``contract`` (``ArmBase``,
+        ``CameraBase``, ...); the one lookup by name every caller uses."""
+        device = self.devices.get(name)
+        return device if isinstance(device, contract) else None
+
+    def device(self, name: str, contract: type[D]) -> D:
+        """``find``, or NotReady naming what is missing."""
+        device = self.find(name, contract)
+        if device is None:
+            raise NotReady(f"the rig has no {contract.kind} named {name!r}")
+        return device
 
     @property
     def estopped(self) -> bool:
@@ -378,20 +366,3 @@ async def _homed(device: Device, timeout: float) -> None:
         if time.monotonic() > deadline:
             raise NotReady(f"{device.name} did not finish homing within {timeout:.0f} s")
         await asyncio.sleep(0.05)
-
-
-def _on_ports(devices: DevicesConfig, ports: dict[str, str]) -> DevicesConfig:
-    """The device configs pointed at the simulated rig's ptys (8N1: ptys hold no parity)."""
-
-    def at(cfg: Any, name: str) -> Any:
-        serial = dataclasses.replace(
-            cfg.serial, port=ports[name], bytesize=8, parity="N", stopbits=1
-        )
-        return dataclasses.replace(cfg, serial=serial)
-
-    return DevicesConfig(
-        ptu_left=at(devices.ptu_left, "ptu_left"),
-        ptu_right=at(devices.ptu_right, "ptu_right"),
-        stand=at(devices.stand, "stand"),
-        arm=at(devices.arm, "arm"),
-    )

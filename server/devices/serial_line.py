@@ -29,8 +29,9 @@ Reader = Callable[[asyncio.StreamReader], Awaitable[T]]
 
 @dataclass(frozen=True)
 class SerialConfig:
-    port: str
-    """Device path (``/dev/ttyUSB0``) or pyserial URL."""
+    port: str = ""
+    """Device path (``/dev/ttyUSB0``) or pyserial URL; empty: not set (the embedded rig and a
+    ports file fill it in, real hardware must set it)."""
     baudrate: int = 9600
     bytesize: int = 8
     """7 for a real Movemaster arm (7E2); 8 for everything else and for every emulator."""

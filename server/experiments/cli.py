@@ -64,10 +64,10 @@ def _methods(text: str) -> list[str]:
 
 
 def main_experiment(args: argparse.Namespace) -> int:
-    from server.daemon.config import ConfigError, load_dataclass
     from server.experiments.cluster import check_address
-    from server.experiments.scenario import Scenario
+    from server.experiments.scenario import Scenario, load_scenario
     from server.experiments.trial import DISTURBANCES
+    from server.tables import ConfigError
 
     if args.trials_per_range < 1 or args.workers < 1:
         print("graspd: --trials-per-range and --workers must be at least 1", file=sys.stderr)
@@ -89,7 +89,7 @@ def main_experiment(args: argparse.Namespace) -> int:
         print("graspd: --resume needs --json PATH (the sweep's partial JSON)", file=sys.stderr)
         return 2
     try:
-        scenario = load_dataclass(Scenario, args.scenario) if args.scenario else Scenario()
+        scenario = load_scenario(args.scenario) if args.scenario else Scenario()
     except ConfigError as e:
         print(f"graspd: {e}", file=sys.stderr)
         return 2

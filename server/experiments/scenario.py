@@ -1,12 +1,14 @@
 """What a trial randomises (everything the controller does not know) and the protocol.
 
-A scenario file (TOML) overrides any of it: ``[ranges]`` and ``[protocol]`` tables with the
-field names below; unknown keys are refused, naming the key and the file.
+A scenario file (TOML, ``load_scenario``) overrides any of it: ``[ranges]`` and
+``[protocol]`` tables with the field names below, converted as strictly as the daemon's
+config (``server.tables``): unknown keys are refused, naming the key and the file.
 """
 
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,6 +17,7 @@ from server.devices.arm.kinematics import ArmGeometry, in_workspace
 from server.sim.camera_model import Intrinsics
 from server.sim.head import HeadParams, Mounting, StandPlacement
 from server.sim.scene import SceneObject
+from server.tables import load
 
 Span = tuple[float, float]
 
@@ -87,6 +90,11 @@ class ProtocolConfig:
 class Scenario:
     ranges: Ranges = field(default_factory=Ranges)
     protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
+
+
+def load_scenario(path: str | os.PathLike[str]) -> Scenario:
+    """A scenario file over the defaults; ConfigError naming the file and the key."""
+    return load(Scenario, path)
 
 
 @dataclass(frozen=True)

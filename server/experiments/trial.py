@@ -14,10 +14,12 @@ from typing import Any
 
 import numpy as np
 
+from server.composition import rig_factory
 from server.control.grasp import Outcome
 from server.daemon.config import ControlConfig, DaemonConfig
 from server.daemon.control import ControlService
 from server.daemon.supervisor import Supervisor
+from server.devices import names
 from server.devices.arm.base import ArmBase
 from server.devices.stand.base import StandBase
 from server.experiments.scenario import ProtocolConfig, TrialSpec
@@ -152,7 +154,7 @@ async def _run_trial(
         tolerance_mm=protocol.tolerance_mm,
         max_repetitions=protocol.max_repetitions,
     )
-    sup = Supervisor(cfg, rig=rig)
+    sup = Supervisor(cfg, build=rig_factory(rig))
     ctl = ControlService(sup)
     ctl.install()
     curve: list[list[float]] = []
@@ -181,8 +183,7 @@ async def _run_trial(
         # The operator's set-up: the stand to where this trial wants it (after its
         # reference run), the heads pointed roughly at the object, the gripper in view.
         left, right, height = spec.stand_axes_mm
-        stand, arm = sup.devices["stand"], sup.devices["arm"]
-        assert isinstance(stand, StandBase) and isinstance(arm, ArmBase)
+        stand, arm = sup.device(names.STAND, StandBase), sup.device(names.ARM, ArmBase)
         await stand.move_to(left_mm=left, right_mm=right, height_mm=height)
         rig.aim_cameras()
         await arm.move_to(*spec.gripper_start_mm)

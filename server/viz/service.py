@@ -28,6 +28,7 @@ import viser
 
 from server.daemon.control import ControlService
 from server.daemon.supervisor import Supervisor
+from server.devices import names
 from server.devices.arm.base import ArmBase
 from server.devices.camera.base import CameraBase
 from server.viz.layers import controller_layer, static_layer, truth_layer
@@ -222,8 +223,8 @@ class VizService:
         return nodes
 
     def _arm(self) -> ArmView | None:
-        arm = self.supervisor.devices.get("arm")
-        return arm_view(arm.pose()) if isinstance(arm, ArmBase) else None
+        arm = self.supervisor.find(names.ARM, ArmBase)
+        return arm_view(arm.pose()) if arm is not None else None
 
     def _truth(self) -> TruthView | None:
         rig = self.supervisor.rig
@@ -232,8 +233,8 @@ class VizService:
         return truth_view(rig.truth(), self._image_size(), tuple(self._truth_path))
 
     def _image_size(self) -> tuple[int, int]:
-        cam = self.supervisor.devices.get("camera_left")
-        frame = cam.latest() if isinstance(cam, CameraBase) else None
+        cam = self.supervisor.find(names.camera("left"), CameraBase)
+        frame = cam.latest() if cam is not None else None
         return DEFAULT_IMAGE_SIZE if frame is None else (frame.width, frame.height)
 
 

@@ -77,8 +77,8 @@ class FrameCheck:
 class CameraBase(Device):
     kind = "camera"
 
-    def __init__(self, config: CameraConfig, bus: EventBus | None = None) -> None:
-        super().__init__(config.name, bus, config.poll_interval_s)
+    def __init__(self, name: str, config: CameraConfig, bus: EventBus | None = None) -> None:
+        super().__init__(name, bus, config.poll_interval_s)
         self.config = config
         self._recent: deque[Frame] = deque(maxlen=RECENT_FRAMES)
         self._seq = 0

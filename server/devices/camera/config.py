@@ -8,7 +8,6 @@ from dataclasses import dataclass
 
 @dataclass
 class CameraConfig:
-    name: str = "camera"
     source: str = "0"
     """``"0"``: a device index; a file path (replayed in a loop); or a URL (an MJPEG stream)."""
     fps: float = 25.0

@@ -22,8 +22,10 @@ FrameSource = Callable[[], np.ndarray | None]
 
 
 class InProcessCamera(CameraBase):
-    def __init__(self, config: CameraConfig, bus: EventBus | None, source: FrameSource) -> None:
-        super().__init__(config, bus)
+    def __init__(
+        self, name: str, config: CameraConfig, bus: EventBus | None, source: FrameSource
+    ) -> None:
+        super().__init__(name, config, bus)
         self._source = source
         self._producer: asyncio.Task[None] | None = None
         self._executor: ThreadPoolExecutor | None = None

@@ -53,8 +53,8 @@ def open_capture(config: CameraConfig) -> cv2.VideoCapture:
 
 
 class OpenCvCamera(CameraBase):
-    def __init__(self, config: CameraConfig, bus: EventBus | None = None) -> None:
-        super().__init__(config, bus)
+    def __init__(self, name: str, config: CameraConfig, bus: EventBus | None = None) -> None:
+        super().__init__(name, config, bus)
         self._thread: threading.Thread | None = None
         self._stop: threading.Event | None = None
 

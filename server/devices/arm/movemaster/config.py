@@ -10,9 +10,10 @@ from server.devices.serial_line import SerialConfig
 
 @dataclass(frozen=True)
 class ArmConfig:
-    name: str
-    """The device's name (``arm``): in events, logs and the API."""
-    serial: SerialConfig
+    type: str = "movemaster"
+    serial: SerialConfig = field(
+        default_factory=lambda: SerialConfig(bytesize=7, parity="E", stopbits=2)
+    )
     """The port. A real Movemaster talks 9600 baud 7E2 (``bytesize=7, parity="E",
     stopbits=2``); the emulator's pty must stay 8N1, because a Linux pty cannot hold parity
     (RIG.md): after the first open with even parity every reopen fails with EINVAL."""

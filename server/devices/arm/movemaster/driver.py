@@ -62,8 +62,8 @@ def _fmt(v: float) -> str:
 
 
 class MovemasterArm(ArmBase):
-    def __init__(self, config: ArmConfig, bus: EventBus | None = None) -> None:
-        super().__init__(config.name, bus, config.poll_interval_s)
+    def __init__(self, name: str, config: ArmConfig, bus: EventBus | None = None) -> None:
+        super().__init__(name, bus, config.poll_interval_s)
         self.config = config
         self.line = SerialLine(config.serial)
         self._io = asyncio.Lock()

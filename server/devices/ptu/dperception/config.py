@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from server.devices.serial_line import SerialConfig
 
 
 @dataclass
 class PtuConfig:
-    name: str
-    """The device's name (``ptu_left``, ``ptu_right``)."""
-    serial: SerialConfig
+    type: str = "dperception"
+    serial: SerialConfig = field(default_factory=SerialConfig)
     """The port; 9600 8N1 for the real unit and for the emulator."""
     speed_deg_s: float = 60.0
     """Target speed of both axes, set at connect (clipped to the unit's speed bounds)."""

@@ -57,8 +57,8 @@ class UnitFacts:
 
 
 class PanTiltUnit(PanTiltBase):
-    def __init__(self, config: PtuConfig, bus: EventBus | None = None) -> None:
-        super().__init__(config.name, bus, config.poll_interval_s)
+    def __init__(self, name: str, config: PtuConfig, bus: EventBus | None = None) -> None:
+        super().__init__(name, bus, config.poll_interval_s)
         self.config = config
         self.line = SerialLine(config.serial)
         self.facts: UnitFacts | None = None

@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from server.devices.serial_line import SerialConfig
 
 
 @dataclass
 class StandConfig:
-    name: str
-    """The device's name on the event bus and in the API (``stand``)."""
-    serial: SerialConfig
+    type: str = "isel"
+    serial: SerialConfig = field(default_factory=SerialConfig)
     """The controller's serial port (ISEL: 9600 8N1)."""
     speed_mm_s: float = 40.0
     """Speed of every axis in moves, mm/s (the controller accepts 0.3–100 mm/s)."""

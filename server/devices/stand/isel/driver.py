@@ -94,8 +94,8 @@ def _from_24bit(digits: bytes) -> int:
 
 
 class IselStand(StandBase):
-    def __init__(self, config: StandConfig, bus: EventBus | None = None) -> None:
-        super().__init__(config.name, bus, config.poll_interval_s)
+    def __init__(self, name: str, config: StandConfig, bus: EventBus | None = None) -> None:
+        super().__init__(name, bus, config.poll_interval_s)
         self.config = config
         self.line = SerialLine(config.serial)
         self._steps: list[int] | None = None
