@@ -237,8 +237,8 @@ def test_the_generic_loader_builds_nested_typed_dataclasses():
         convert(Outer, {"inner": {"a": 1}, "names": [1]})
     with pytest.raises(Invalid, match=r"key 'limits\[...\]' at the top level must be a number"):
         convert(Outer, {"inner": {"a": 1}, "limits": {"z": "high"}})
-    with pytest.raises(Invalid, match=r"unknown key 'c' in \[inner\] \(did you mean 'a'\?\)"):
-        convert(Outer, {"inner": {"a": 1, "c": 2}})
+    with pytest.raises(Invalid, match=r"unknown key 'bb' in \[inner\] \(did you mean 'b'\?\)"):
+        convert(Outer, {"inner": {"a": 1, "bb": 2}})
 
 
 # -- the command line ----------------------------------------------------------------------------
