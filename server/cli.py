@@ -27,7 +27,7 @@ log = logging.getLogger("graspd")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from server.daemon.logs import LEVELS
+    from server.logs import LEVELS
 
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument(
@@ -39,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_serve(sub, common)
-    from server.sim.service import add_sim_parser
+    from server.simserve.cli import add_sim_parser
 
     add_sim_parser(sub, [common])
     from server.experiments.cli import add_experiment_parser
@@ -53,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from server.daemon import logs
+    from server import logs
 
     logs.configure(args.log_level)
     code: int = args.func(args)

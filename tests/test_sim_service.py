@@ -28,7 +28,7 @@ import pytest
 import serial
 
 from server.sim.mjpeg import FrameProducer
-from server.sim.service import SimService
+from server.simserve.service import SimService
 
 ROOT = Path(__file__).resolve().parents[1]
 START_TIMEOUT_S = 15.0
@@ -85,7 +85,7 @@ def start_sim(tmp: Path) -> Sim:
     cmd = [
         sys.executable,
         "-c",
-        "import sys; from server.sim.service import cli_main; sys.exit(cli_main(sys.argv[1:]))",
+        "import sys; from server.simserve.cli import cli_main; sys.exit(cli_main(sys.argv[1:]))",
         "--ports-json",
         str(ports_json),
         "--workdir",
@@ -250,7 +250,7 @@ def test_snapshot(sim: Sim) -> None:
 
 
 def test_truth_shape(sim: Sim) -> None:
-    t = sim.get("/truth")
+    t = sim.get("/api/v1/sim/truth")
     assert set(t) >= {"gripper", "object", "cameras", "stand", "ptu"}
     assert len(t["gripper"]["position_mm"]) == 3
     assert set(t["cameras"]) == {"left", "right"}
@@ -261,21 +261,21 @@ def test_truth_shape(sim: Sim) -> None:
 
 
 def test_place_object(sim: Sim) -> None:
-    sim.post("/object", {"x": 320.0, "y": -15.0, "z": 25.0, "shape": "box"})
-    obj = sim.get("/truth")["object"]
+    sim.post("/api/v1/sim/object", {"x": 320.0, "y": -15.0, "z": 25.0, "shape": "box"})
+    obj = sim.get("/api/v1/sim/truth")["object"]
     assert obj["base_mm"] == pytest.approx([320.0, -15.0, 25.0])
     assert obj["shape"] == "box"
-    sim.post("/object", {"x": 300, "y": 0, "z": 40})
-    assert sim.get("/truth")["object"]["shape"] == "cylinder"
+    sim.post("/api/v1/sim/object", {"x": 300, "y": 0, "z": 40})
+    assert sim.get("/api/v1/sim/truth")["object"]["shape"] == "cylinder"
 
 
 def test_stand_pose(sim: Sim) -> None:
-    st = sim.post("/stand", {"x_mm": 400.0, "y_mm": 5.0, "yaw_deg": 2.0})["stand"]
+    st = sim.post("/api/v1/sim/stand", {"x_mm": 400.0, "y_mm": 5.0, "yaw_deg": 2.0})["stand"]
     assert st["x_mm"] == 400.0 and st["y_mm"] == 5.0
     assert st["yaw_rad"] == pytest.approx(math.radians(2.0))
-    cams = sim.get("/truth")["cameras"]
-    sim.post("/stand", {"base_height_mm": 450.0})
-    assert sim.get("/truth")["cameras"]["left"]["centre_mm"][2] == pytest.approx(
+    cams = sim.get("/api/v1/sim/truth")["cameras"]
+    sim.post("/api/v1/sim/stand", {"base_height_mm": 450.0})
+    assert sim.get("/api/v1/sim/truth")["cameras"]["left"]["centre_mm"][2] == pytest.approx(
         cams["left"]["centre_mm"][2] + 50.0
     )
 
@@ -287,16 +287,18 @@ def test_stand_axes_behind_the_controllers_back(sim: Sim) -> None:
         ser.write(b"@0P\r")
         before = ser.read(19)
         assert re.fullmatch(rb"0[0-9A-F]{18}", before)
-        st = sim.post("/stand", {"left_mm": 150.0, "right_mm": 80.0, "height_mm": 320.0})["stand"]
+        st = sim.post(
+            "/api/v1/sim/stand", {"left_mm": 150.0, "right_mm": 80.0, "height_mm": 320.0}
+        )["stand"]
         assert st["axes_mm"] == pytest.approx([150.0, 80.0, 320.0])
         ser.write(b"@0P\r")
         assert ser.read(19) == before  # a stepper controller cannot see it
 
 
 def test_bump(sim: Sim) -> None:
-    before = sim.get("/truth")["ptu"]["left"]
-    res = sim.post("/ptu/left/bump", {"pan_deg": 2.0, "tilt_deg": -1.0})
-    after = sim.get("/truth")["ptu"]["left"]
+    before = sim.get("/api/v1/sim/truth")["ptu"]["left"]
+    res = sim.post("/api/v1/sim/ptu/left/bump", {"pan_deg": 2.0, "tilt_deg": -1.0})
+    after = sim.get("/api/v1/sim/truth")["ptu"]["left"]
     assert after[0] - before[0] == pytest.approx(math.radians(2.0), abs=1e-9)
     assert after[1] - before[1] == pytest.approx(math.radians(-1.0), abs=1e-9)
     assert res["ptu"]["pan_deg"] == pytest.approx(math.degrees(after[0]))
@@ -304,20 +306,22 @@ def test_bump(sim: Sim) -> None:
 
 def test_serial_faults(sim: Sim) -> None:
     with port(sim.ports["ptu_left"]) as ser:
-        faults = sim.post("/faults", {"device": "ptu_left", "mode": "no_answer", "count": 1})
+        faults = sim.post(
+            "/api/v1/sim/faults", {"device": "ptu_left", "mode": "no_answer", "count": 1}
+        )
         assert faults["faults"]["ptu_left"] == {"mode": "no_answer", "count": 1, "delay_s": 1.0}
         ser.write(b"PR ")
         assert read_for(ser, 0.5) == b""  # swallowed
         ser.write(b"PR ")  # the count is spent
         assert b"185.1428" in ser.read_until(b"\r\n")
 
-        sim.post("/faults", {"device": "ptu_left", "mode": "garbage"})
+        sim.post("/api/v1/sim/faults", {"device": "ptu_left", "mode": "garbage"})
         ser.write(b"PR ")
         junk = read_for(ser, 0.5)
         assert junk and b"185.1428" not in junk
-        assert sim.get("/faults")["faults"]["ptu_left"]["mode"] == "garbage"
+        assert sim.get("/api/v1/sim/faults")["faults"]["ptu_left"]["mode"] == "garbage"
 
-        cleared = sim.request("DELETE", "/faults")[1]["faults"]
+        cleared = sim.request("DELETE", "/api/v1/sim/faults")[1]["faults"]
         assert all(v is None for v in cleared.values())
         ser.reset_input_buffer()
         ser.write(b"PR ")
@@ -325,50 +329,91 @@ def test_serial_faults(sim: Sim) -> None:
 
 
 def test_camera_fault_sends_nothing(sim: Sim) -> None:
-    sim.post("/faults", {"device": "camera_right", "mode": "no_frames"})
+    sim.post("/api/v1/sim/faults", {"device": "camera_right", "mode": "no_frames"})
     try:
         status, err = sim.request("GET", "/camera/right/snapshot")
         assert status == 503 and err["error"]["code"] == "no_frame"
     finally:
-        sim.request("DELETE", "/faults")
+        sim.request("DELETE", "/api/v1/sim/faults")
     assert sim.request("GET", "/camera/right/snapshot")[0] == 200
 
 
 BAD = [
-    ("POST", "/object", None, b"{not json", 400),
-    ("POST", "/object", [1, 2, 3], None, 400),
-    ("POST", "/object", {"x": 1, "y": 2}, None, 422),
-    ("POST", "/object", {"x": "a", "y": 2, "z": 3}, None, 422),
-    ("POST", "/object", {"x": 1, "y": 2, "z": 3, "shape": "sphere"}, None, 422),
-    ("POST", "/object", {"x": 1, "y": 2, "z": 3, "colour": "red"}, None, 422),
-    ("POST", "/object", {"x": 1e9, "y": 2, "z": 3}, None, 422),
-    ("POST", "/stand", {}, None, 422),
-    ("POST", "/stand", {"left_mm": 400}, None, 422),
-    ("POST", "/stand", {"x_mm": 100, "left_mm": -1}, None, 422),  # nothing half-done
-    ("POST", "/stand", {"yaw_deg": True}, None, 422),
-    ("POST", "/ptu/middle/bump", {"pan_deg": 1}, None, 404),
-    ("POST", "/ptu/left/bump", {}, None, 422),
-    ("POST", "/ptu/left/bump", {"pan_deg": "1"}, None, 422),
-    ("POST", "/faults", {"device": "ptu_left", "mode": "black"}, None, 422),
-    ("POST", "/faults", {"device": "camera_left", "mode": "garbage"}, None, 422),
-    ("POST", "/faults", {"device": "laser", "mode": "garbage"}, None, 422),
-    ("POST", "/faults", {"device": "arm", "mode": "delay", "count": 0}, None, 422),
-    ("POST", "/faults", {"device": "arm", "mode": "delay", "delay_s": -1}, None, 422),
+    ("POST", "/api/v1/sim/object", None, b"{not json", 400),
+    ("POST", "/api/v1/sim/object", [1, 2, 3], None, 400),
+    ("POST", "/api/v1/sim/object", {"x": 1, "y": 2}, None, 422),
+    ("POST", "/api/v1/sim/object", {"x": "a", "y": 2, "z": 3}, None, 422),
+    ("POST", "/api/v1/sim/object", {"x": 1, "y": 2, "z": 3, "shape": "sphere"}, None, 422),
+    ("POST", "/api/v1/sim/object", {"x": 1, "y": 2, "z": 3, "colour": "red"}, None, 422),
+    ("POST", "/api/v1/sim/object", {"x": 1e9, "y": 2, "z": 3}, None, 422),
+    ("POST", "/api/v1/sim/stand", {}, None, 422),
+    ("POST", "/api/v1/sim/stand", {"left_mm": 400}, None, 422),
+    ("POST", "/api/v1/sim/stand", {"x_mm": 100, "left_mm": -1}, None, 422),  # nothing half-done
+    ("POST", "/api/v1/sim/stand", {"yaw_deg": True}, None, 422),
+    ("POST", "/api/v1/sim/ptu/middle/bump", {"pan_deg": 1}, None, 404),
+    ("POST", "/api/v1/sim/ptu/left/bump", {}, None, 422),
+    ("POST", "/api/v1/sim/ptu/left/bump", {"pan_deg": "1"}, None, 422),
+    ("POST", "/api/v1/sim/faults", {"device": "ptu_left", "mode": "black"}, None, 422),
+    ("POST", "/api/v1/sim/faults", {"device": "camera_left", "mode": "garbage"}, None, 422),
+    ("POST", "/api/v1/sim/faults", {"device": "laser", "mode": "garbage"}, None, 422),
+    ("POST", "/api/v1/sim/faults", {"device": "arm", "mode": "delay", "count": 0}, None, 422),
+    ("POST", "/api/v1/sim/faults", {"device": "arm", "mode": "delay", "delay_s": -1}, None, 422),
     ("GET", "/camera/middle/stream", None, None, 404),
     ("GET", "/nowhere", None, None, 404),
-    ("PUT", "/truth", None, None, 405),
+    ("PUT", "/api/v1/sim/truth", None, None, 405),
 ]
 
 
 def test_bad_input_changes_nothing(sim: Sim) -> None:
-    truth, faults = sim.get("/truth"), sim.get("/faults")
+    truth, faults = sim.get("/api/v1/sim/truth"), sim.get("/api/v1/sim/faults")
     for method, path, body, raw, expected in BAD:
         status, data = sim.request(method, path, body, raw)
         assert status == expected, (method, path, body, raw, status, data)
         assert set(data) == {"error"}, data
         assert isinstance(data["error"]["code"], str) and data["error"]["message"]
-    assert sim.get("/truth") == truth
-    assert sim.get("/faults") == faults
+    assert sim.get("/api/v1/sim/truth") == truth
+    assert sim.get("/api/v1/sim/faults") == faults
+
+
+def test_a_cross_origin_text_plain_post_sets_no_fault(sim: Sim) -> None:
+    # What a page on another origin can send without a CORS preflight: a "simple" request.
+    body = json.dumps({"device": "arm", "mode": "no_answer"}).encode()
+    req = urllib.request.Request(
+        sim.control + "/api/v1/sim/faults",
+        data=body,
+        method="POST",
+        headers={"Content-Type": "text/plain", "Origin": "http://evil.example"},
+    )
+    with pytest.raises(urllib.error.HTTPError) as e:
+        urllib.request.urlopen(req, timeout=5)
+    assert e.value.code == 415
+    assert json.loads(e.value.read())["error"]["code"] == "unsupported_media_type"
+    assert sim.get("/api/v1/sim/faults")["faults"]["arm"] is None
+
+
+def test_the_control_api_is_the_daemons_sim_endpoints() -> None:
+    from server.api.app import registry
+    from server.api.endpoints_sim import ENDPOINTS
+    from server.simserve.service import SimService
+
+    app = SimService().make_app()
+    served = {
+        (r.method, r.resource.canonical)
+        for r in app.router.routes()
+        if r.resource is not None and r.resource.canonical.startswith("/api/")
+    }
+    daemon = {e.method: e for e in registry()}
+    assert len(served) == len(ENDPOINTS)
+    for e in ENDPOINTS:
+        assert daemon[e.method] is e  # the very objects the daemon serves
+        assert e.verb in {verb for verb, _ in served}
+
+
+@pytest.mark.parametrize("host", ["0.0.0.0", "192.0.2.1", "example.com"])
+def test_binding_beyond_loopback_needs_allow_remote(host: str) -> None:
+    from server.simserve.cli import cli_main
+
+    assert cli_main(["--host", host, "--ports-json", ""]) == 2
 
 
 # -- stopping ----------------------------------------------------------------------------------
@@ -457,7 +502,7 @@ async def test_service_in_process() -> None:
             async with http.get(ports["control"] + "/camera/right/snapshot") as resp:
                 assert resp.status == 200 and resp.content_type == "image/jpeg"
                 jpeg = await resp.read()
-            async with http.post(ports["control"] + "/object", json={"x": 1}) as resp:
+            async with http.post(ports["control"] + "/api/v1/sim/object", json={"x": 1}) as resp:
                 assert resp.status == 422
                 assert (await resp.json())["error"]["code"] == "missing_field"
         img = jpeg_image(jpeg)

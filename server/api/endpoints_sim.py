@@ -1,8 +1,8 @@
-"""The embedded simulated rig's own controls: place the object, disturb the stand and the
-heads, inject faults, read the truth. 404 ``not_simulated`` on real hardware.
+"""The simulated rig's own controls: place the object, disturb the stand and the heads,
+inject faults, read the truth. 404 ``not_simulated`` on real hardware.
 
-The bounds are the ``graspd sim`` service's: wide enough for any experiment on a table,
-narrow enough to catch a unit mix-up.
+Served twice from these same definitions and handlers: by the daemon over its embedded rig
+(``/api/v1/sim/...``) and by ``graspd sim`` over its own (``server.simserve``).
 """
 
 from __future__ import annotations
@@ -13,27 +13,29 @@ from typing import Any
 from server.api.context import Context
 from server.api.errors import invalid
 from server.api.registry import Endpoint, Param, number
+from server.devices import names
+from server.sim.emulators.isel import TRAVEL_MM
 from server.sim.faults import CAMERA_MODES, SERIAL_MODES
-from server.sim.service import (
-    BUMP_DEG,
-    CAMERA_DEVICES,
-    MAX_DELAY_S,
-    OBJECT_XY_MM,
-    OBJECT_Z_MM,
-    SERIAL_DEVICES,
-    STAND_BASE_HEIGHT_MM,
-    STAND_XY_MM,
-    STAND_YAW_DEG,
-)
+
+# Bounds on disturbances: wide enough for any experiment on a table, narrow enough to catch
+# a unit mix-up (metres for millimetres, radians for degrees is not caught, but 1e3 is).
+OBJECT_XY_MM = 2000.0
+OBJECT_Z_MM = (0.0, 1500.0)
+STAND_XY_MM = 3000.0
+STAND_YAW_DEG = 45.0
+STAND_BASE_HEIGHT_MM = (0.0, 3000.0)
+BUMP_DEG = 45.0
+MAX_DELAY_S = 600.0
 
 STAND_POSE = ("x_mm", "y_mm", "yaw_deg", "base_height_mm")
-FAULT_DEVICES = SERIAL_DEVICES + CAMERA_DEVICES
+STAND_AXES = ("left_mm", "right_mm", "height_mm")
+FAULT_DEVICES = names.SERIAL + names.CAMERAS
 
 
 def fault_states(ctx: Context) -> dict[str, Any]:
     rig = ctx.api.rig()
     switches = {name: emu.faults for name, emu in rig.emulators.items()}
-    switches |= {f"camera_{side}": sw for side, sw in rig.camera_faults.items()}
+    switches |= {names.camera(side): sw for side, sw in rig.camera_faults.items()}
     out: dict[str, Any] = {}
     for name, sw in switches.items():
         f = sw.active
@@ -49,7 +51,12 @@ async def place_object(ctx: Context, params: dict[str, Any]) -> Any:
 
 async def move_stand(ctx: Context, params: dict[str, Any]) -> Any:
     rig = ctx.api.rig()
-    rig.move_stand(**{k: params.get(k) for k in STAND_POSE})
+    # Every parameter was checked before this runs: nothing moves half-way.
+    if any(k in params for k in STAND_POSE):
+        rig.move_stand(**{k: params.get(k) for k in STAND_POSE})
+    for axis, key in enumerate(STAND_AXES):
+        if key in params:
+            rig.stand.displace_to(axis, params[key])
     return {"stand": rig.truth()["stand"]}
 
 
@@ -67,7 +74,7 @@ async def get_faults(ctx: Context, params: dict[str, Any]) -> Any:
 
 async def set_fault(ctx: Context, params: dict[str, Any]) -> Any:
     device, mode = params["device"], params["mode"]
-    modes = CAMERA_MODES if device in CAMERA_DEVICES else SERIAL_MODES
+    modes = CAMERA_MODES if device in names.CAMERAS else SERIAL_MODES
     if mode not in modes:
         raise invalid("invalid_value", f"'mode' for {device} must be one of {', '.join(modes)}")
     ctx.api.rig().set_fault(device, mode, params.get("count"), params.get("delay_s", 1.0))
@@ -103,9 +110,13 @@ ENDPOINTS = [
             number("y_mm", "", -STAND_XY_MM, STAND_XY_MM),
             number("yaw_deg", "", -STAND_YAW_DEG, STAND_YAW_DEG),
             number("base_height_mm", "", *STAND_BASE_HEIGHT_MM),
+            *(number(k, "Push this carriage here by hand (mm from its reference): the "
+                     "controller's step counter does not change." if i == 0 else "",
+                     0.0, TRAVEL_MM[i]) for i, k in enumerate(STAND_AXES)),
         ),
-        any_of=STAND_POSE, mutates=True, simulated=True,
-        summary="Move the whole stand on the table: a disturbance the controller is not told of.",
+        any_of=STAND_POSE + STAND_AXES, mutates=True, simulated=True,
+        summary="Move the whole stand on the table, or push its carriages by hand: "
+        "disturbances the controller is not told of.",
     ),
     Endpoint(
         "sim.bump", bump_ptu, "POST", "sim/ptu/{side}/bump",
