@@ -7,6 +7,7 @@ import-linter runs on) reads every import statement, those inside functions too.
 
 from __future__ import annotations
 
+import itertools
 from collections import defaultdict
 
 import grimp
@@ -67,7 +68,7 @@ def test_no_import_cycle_between_packages(graph: grimp.ImportGraph) -> None:
     cycle = find_cycle(edges)
     if cycle is not None:
         why = []
-        for a, b in zip(cycle, cycle[1:], strict=False):
+        for a, b in itertools.pairwise(cycle):
             pairs = [
                 f"{m} -> {i}"
                 for m in sorted(graph.find_descendants(a) | {a})
