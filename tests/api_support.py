@@ -14,13 +14,12 @@ import dataclasses
 import itertools
 import json
 import re
-import time
-from collections.abc import Callable
 from typing import Any
 
 import pytest
 from aiohttp import ClientWebSocketResponse, WSMsgType
 from aiohttp.test_utils import TestClient
+from conftest import wait_ready
 from rig_support import embedded_daemon, fast_config
 
 from server.api.app import make_app, registry
@@ -34,16 +33,8 @@ TRANSPORTS = ("rest", "jsonrpc")
 REGISTRY = registry()
 
 
-async def until(cond: Callable[[], bool], timeout: float = 10.0, what: str = "condition") -> None:
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"{what} not met within {timeout} s")
-        await asyncio.sleep(0.02)
-
-
 async def ready(sup: Supervisor, timeout: float = 30.0) -> None:
-    await until(lambda: sup.snapshot()["ready"], timeout, "rig ready")
+    await wait_ready(sup, timeout)
 
 
 @pytest.fixture(name="rig")

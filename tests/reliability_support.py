@@ -28,10 +28,11 @@ import re
 import sys
 import threading
 import time
-from collections.abc import AsyncIterator, Callable, Coroutine, Iterable
+from collections.abc import AsyncIterator, Coroutine, Iterable
 from pathlib import Path
 from typing import Any, TypeVar
 
+from conftest import wait_ready
 from rig_support import embedded_daemon
 
 from server.daemon.config import DaemonConfig
@@ -64,18 +65,8 @@ def rig_config(
     return cfg
 
 
-async def until(cond: Callable[[], bool], timeout: float = 10.0, what: str = "condition") -> float:
-    """Wait for ``cond``; returns the seconds it took."""
-    start = time.monotonic()
-    while not cond():
-        if time.monotonic() - start > timeout:
-            raise AssertionError(f"{what} not met within {timeout} s")
-        await asyncio.sleep(0.01)
-    return time.monotonic() - start
-
-
 async def ready(sup: Supervisor, timeout: float = 30.0) -> float:
-    return await until(lambda: sup.snapshot()["ready"], timeout, "rig ready")
+    return await wait_ready(sup, timeout)
 
 
 @contextlib.asynccontextmanager

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 from collections.abc import AsyncIterator
+
+from conftest import wait_ready
 
 from server.composition import rig_factory
 from server.daemon.config import DaemonConfig
@@ -17,14 +18,6 @@ def fast_config() -> DaemonConfig:
     cfg = DaemonConfig()
     cfg.rig.time_scale = 0.0
     return cfg
-
-
-async def wait_ready(sup: Supervisor, timeout: float = 30.0) -> None:
-    for _ in range(int(timeout / 0.02)):
-        if sup.snapshot()["ready"]:
-            return
-        await asyncio.sleep(0.02)
-    raise AssertionError(f"rig not ready: {sup.snapshot()['devices']}")
 
 
 @contextlib.asynccontextmanager

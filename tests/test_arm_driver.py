@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import pytest_asyncio
+from conftest import until as wait_for
 
 from server.devices.arm.movemaster.config import ArmConfig
 from server.devices.arm.movemaster.driver import MovemasterArm
@@ -27,15 +28,6 @@ from server.sim.emulators.movemaster import MovemasterEmulator
 
 Rig = tuple[MovemasterEmulator, MovemasterArm]
 MakeRig = Callable[..., Awaitable[Rig]]
-
-
-async def wait_for(predicate: Callable[[], bool], timeout: float = 5.0) -> None:
-    loop = asyncio.get_running_loop()
-    deadline = loop.time() + timeout
-    while not predicate():
-        if loop.time() > deadline:
-            raise AssertionError("condition not met in time")
-        await asyncio.sleep(0.01)
 
 
 @pytest_asyncio.fixture

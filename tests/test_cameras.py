@@ -5,13 +5,13 @@ from __future__ import annotations
 import asyncio
 import itertools
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 from aiohttp import web
+from conftest import until
 
 from server.devices.camera.base import Grab
 from server.devices.camera.config import CameraConfig
@@ -44,14 +44,6 @@ class FakeSource:
         if self.mode == "black":
             return np.zeros((H, W), np.uint8)
         return noisy(self.rng)
-
-
-async def until(cond: Callable[[], bool], timeout: float = 5.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not met in time")
-        await asyncio.sleep(0.01)
 
 
 def config(**kw: object) -> CameraConfig:

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import until
 
 from server.api.app import make_app
 from server.daemon import supervisor as supervisor_module
@@ -59,14 +60,6 @@ class FakeDevice(Device):
 
     def position(self) -> dict[str, Any]:
         return {"x_mm": 1.5}
-
-
-async def until(cond: Callable[[], bool], timeout: float = 5.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not met in time")
-        await asyncio.sleep(0.01)
 
 
 def rig(halt_s: float = 0.0) -> tuple[Supervisor, dict[str, FakeDevice]]:

@@ -11,6 +11,7 @@ from typing import Any
 
 import pytest
 import pytest_asyncio
+from conftest import until as wait_for
 
 from server.devices.errors import DeviceError, LimitError, NotReady
 from server.devices.events import DeviceState, EventBus, StateEvent
@@ -22,15 +23,6 @@ from server.sim.emulators.isel import IselEmulator
 
 Rig = tuple[IselEmulator, IselStand]
 MakeRig = Callable[..., Awaitable[Rig]]
-
-
-async def wait_for(predicate: Callable[[], bool], timeout: float = 5.0) -> None:
-    loop = asyncio.get_running_loop()
-    deadline = loop.time() + timeout
-    while not predicate():
-        if loop.time() > deadline:
-            raise AssertionError("condition not met in time")
-        await asyncio.sleep(0.01)
 
 
 @pytest_asyncio.fixture

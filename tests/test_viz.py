@@ -11,6 +11,7 @@ from typing import Any
 import aiohttp
 import numpy as np
 import pytest
+from conftest import until as _until
 from rig_support import embedded_daemon
 
 from server.daemon.config import DaemonConfig
@@ -18,14 +19,6 @@ from server.daemon.supervisor import Supervisor
 from server.viz import VizService
 from server.viz.layers import truth_layer
 from server.viz.views import truth_view
-
-
-async def _until(check: Callable[[], bool], timeout: float = 5.0) -> None:
-    for _ in range(int(timeout / 0.02)):
-        if check():
-            return
-        await asyncio.sleep(0.02)
-    raise AssertionError("condition not met in time")
 
 
 @pytest.fixture
