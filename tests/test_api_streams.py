@@ -8,7 +8,8 @@ import api_support
 import cv2
 import numpy as np
 import pytest
-from api_support import AUTH, read_parts, until
+from api_support import AUTH, read_parts
+from conftest import until
 
 from server.api.context import API_STATE
 from server.api.overlay import parallelogram

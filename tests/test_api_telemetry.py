@@ -13,7 +13,8 @@ from typing import Any
 
 import api_support
 from aiohttp import WSMsgType
-from api_support import AUTH, reply_to, until
+from api_support import AUTH, reply_to
+from conftest import until
 
 from server.api import telemetry
 from server.api.context import API_STATE

@@ -14,6 +14,7 @@ import time
 from typing import Any
 
 import pytest
+from conftest import until
 from reliability_support import (
     CAMERAS,
     SERIAL,
@@ -26,7 +27,6 @@ from reliability_support import (
     record,
     rig_config,
     set_speed,
-    until,
 )
 
 from server.api.app import make_app

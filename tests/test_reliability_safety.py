@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import until
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from reliability_support import (
@@ -35,7 +36,6 @@ from reliability_support import (
     record,
     rig_config,
     serve_api,
-    until,
 )
 
 from server.api.app import make_app

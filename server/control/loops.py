@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import math
 import time
 import uuid
 from collections.abc import Callable
@@ -232,14 +231,17 @@ class GraspLoop:
         return np.array([pose["x_mm"], pose["y_mm"], pose["z_mm"]], float)
 
     def _observation(self, feats: dict[str, ImageFeatures]) -> StereoObservation:
-        xyz = self._arm_xyz()
+        self._arm_xyz()  # raises if the arm has reported no pose
+        yaw = self.rig.arm.gripper_yaw_rad()
+        if yaw is None:
+            raise GraspError(Outcome.FAULTED, "the arm has reported no gripper heading")
         jaw = self.rig.arm.jaw_mm
         return StereoObservation(
             feats["left"],
             feats["right"],
             self.rig.ptus["left"].angles(),
             self.rig.ptus["right"].angles(),
-            math.atan2(xyz[1], xyz[0]),
+            yaw,
             self.params.jaw_open_mm if jaw is None else jaw,
         )
 
@@ -295,14 +297,11 @@ class GraspLoop:
         """Move the gripper systematically until both cameras see it (the paper's section 6)."""
         if all(feats[s].gripper is not None for s in SIDES):
             return feats
-        for r in (230.0, 270.0, 200.0, 310.0):
-            for yaw_deg in (0.0, 12.0, -12.0, 24.0, -24.0):
-                for z in (110.0, 70.0):
-                    y = math.radians(yaw_deg)
-                    await self._move_to(np.array([r * math.cos(y), r * math.sin(y), z]))
-                    feats = await look(self.rig, time.monotonic(), self.features)
-                    if all(feats[s].gripper is not None for s in SIDES):
-                        return feats
+        for xyz in self.rig.arm.search_poses():
+            await self._move_to(np.array(xyz))
+            feats = await look(self.rig, time.monotonic(), self.features)
+            if all(feats[s].gripper is not None for s in SIDES):
+                return feats
         raise GraspError(Outcome.LOST_TARGET, "the gripper was not found in both images")
 
     async def _run(self, record: GraspRecord) -> None:

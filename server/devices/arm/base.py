@@ -3,6 +3,11 @@
 Units at this edge: millimetres and degrees, in the robot frame R (RIG.md). Cartesian
 targets outside the workspace raise ``LimitError`` before anything is sent; a jaw opening
 outside the gripper's range is clipped, and the ``CommandResult`` says so.
+
+What the controller needs to know of an arm besides moving it is asked here, not assumed:
+the gripper's yaw as the arm reports it (a Movemaster's wrist has no yaw, so its gripper
+points radially; a servo-bus arm's may not), the jaw range (from the device), and where to
+look for the gripper (poses inside the arm's own workspace).
 """
 
 from __future__ import annotations
@@ -45,3 +50,18 @@ class ArmBase(Device):
     @abstractmethod
     def jaw_mm(self) -> float | None:
         """The commanded jaw opening (the paper's G_w); None until one was commanded."""
+
+    @property
+    @abstractmethod
+    def jaw_range_mm(self) -> tuple[float, float]:
+        """The narrowest and widest jaw opening this gripper has (also in ``info()``)."""
+
+    @abstractmethod
+    def gripper_yaw_rad(self) -> float | None:
+        """The gripper's heading about the robot's z axis, as the arm reports it (radians,
+        from +x); None before the first reported pose."""
+
+    @abstractmethod
+    def search_poses(self) -> list[tuple[float, float, float]]:
+        """Where to put P, in this order, to bring the gripper into both cameras' view when
+        it is not seen (section 6); every pose inside the arm's workspace."""

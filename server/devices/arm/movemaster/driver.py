@@ -32,6 +32,7 @@ import numpy as np
 from server.devices.arm.base import ArmBase
 from server.devices.arm.kinematics import in_workspace
 from server.devices.arm.movemaster.config import ArmConfig
+from server.devices.arm.movemaster.search import search_poses
 from server.devices.base import CommandResult, Gate
 from server.devices.errors import (
     DeviceError,
@@ -160,6 +161,18 @@ class MovemasterArm(ArmBase):
     @property
     def jaw_mm(self) -> float | None:
         return self._jaw_mm
+
+    @property
+    def jaw_range_mm(self) -> tuple[float, float]:
+        return (0.0, self.config.geometry.jaw_max_mm)
+
+    def gripper_yaw_rad(self) -> float | None:
+        # The wrist pitches and rolls but cannot yaw: the gripper points along the base's
+        # heading, radially from the base axis.
+        return None if self._pose is None else math.atan2(self._pose[1], self._pose[0])
+
+    def search_poses(self) -> list[tuple[float, float, float]]:
+        return search_poses(self.config.workspace)
 
     async def move_to(
         self, x: float, y: float, z: float, pitch_deg: float = 0.0, roll_deg: float = 0.0
