@@ -91,7 +91,7 @@ async def test_a_grasp_file_reads_back_with_its_channels_and_counts(daemon, tmp_
     assert reps[0]["arm_mm"] == first["arm_mm"] and reps[0]["command_mm"] == first["command_mm"]
     assert np.allclose(reps[0]["object_mm"], np.add(first["arm_mm"], first["estimate_mm"]))
     [outcome] = [m for t, m in messages if t == "/grasp/outcome"]
-    assert outcome["grasp_id"] == record.id and outcome["outcome"] == record.outcome
+    assert outcome["id"] == record.id and outcome["outcome"] == record.outcome
     # Every device's state as the file opened, then the changes the grasp made (arm moves).
     states = [m for t, m in messages if t == "/devices/state"]
     assert {s["device"] for s in states if s["initial"]} == set(sup.devices)

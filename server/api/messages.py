@@ -10,6 +10,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar, TypeVar
 
+from server.control import events
+
 M = TypeVar("M", bound="Message")
 
 
@@ -89,85 +91,35 @@ class Fault(Message):
     """Unix time the fault was latched."""
 
 
+# The grasp's notifications are its events (server.control.events), fields and docs and all.
+
+
 @dataclass(frozen=True)
-class GraspStarted(Message):
+class GraspStarted(events.GraspStarted, Message):
     METHOD = "notify_grasp_started"
     TOPIC = "grasp"
 
-    id: str
-    """The grasp's id (``GET grasp/{id}``)."""
-    method: str | None
-    """How the reach is estimated: paper, lsq or adaptive."""
-    time: float
-    """Unix time it started."""
-
 
 @dataclass(frozen=True)
-class GraspRepetition(Message):
+class GraspRepetition(events.GraspRepetition, Message):
     METHOD = "notify_grasp_repetition"
     TOPIC = "grasp"
 
-    id: str
-    """The grasp's id."""
-    repetition: int
-    """Counts the look-and-move steps from 1."""
-    time: float
-    """Unix time of the look."""
-    arm_mm: list[float]
-    """Where the arm reported the gripper point P (robot frame, mm)."""
-    estimate_mm: list[float]
-    """The estimated displacement from P to the object (mm)."""
-    error_mm: list[float]
-    """The estimated error to the reference point per axis x, y, z (mm)."""
-    command_mm: list[float]
-    """The relative move commanded for this step (mm)."""
-    reached: bool
-    """Every axis within tolerance: the ballistic grasp follows."""
-    compute_ms: float
-    """Time the estimate took."""
-
 
 @dataclass(frozen=True)
-class GraspBallistic(Message):
+class GraspBallistic(events.GraspBallistic, Message):
     METHOD = "notify_grasp_ballistic"
     TOPIC = "grasp"
 
-    id: str | None
-    """The grasp's id."""
-    size_mm: float | None
-    """The object's estimated size across the jaws (null: not measured)."""
-    opening_mm: float
-    """The jaw opening set before closing."""
-    time: float
-    """Unix time the ballistic phase began."""
-
 
 @dataclass(frozen=True)
-class GraspOutcome(Message):
+class GraspOutcome(events.GraspOutcome, Message):
     METHOD = "notify_grasp_outcome"
     TOPIC = "grasp"
 
-    id: str
-    """The grasp's id."""
-    outcome: str | None
-    """succeeded, failed, lost_target, unreachable, timed_out, cancelled or faulted."""
-    reason: str | None
-    """Why, in words."""
-    repetitions: int
-    """Look-and-move steps it took."""
-    final_error_mm: list[float] | None
-    """The estimated per-axis error to the reference point when the loop stopped."""
-    started: float
-    """Unix time it started."""
-    ended: float | None
-    """Unix time it ended."""
-
 
 GRASP_MESSAGES: dict[str, type[Message]] = {
-    "grasp_started": GraspStarted,
-    "grasp_repetition": GraspRepetition,
-    "grasp_ballistic": GraspBallistic,
-    "grasp_outcome": GraspOutcome,
+    m.KIND: m for m in (GraspStarted, GraspRepetition, GraspBallistic, GraspOutcome)
 }
 """ControlService's event kinds and the messages they go out as."""
 

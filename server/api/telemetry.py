@@ -208,11 +208,9 @@ class Telemetry:
         if cls is None:
             return
         running = self._control.running
-        extra: dict[str, Any] = {"time": data.get("time", time.time())}
-        if "id" not in data and running is not None:
-            extra["id"] = running.id
-        if kind == "grasp_outcome":
-            extra["repetitions"] = len(data.get("repetitions") or [])
+        extra: dict[str, Any] = {"time": data.get("time") or time.time()}
+        if data.get("id") is None and running is not None:
+            extra["id"] = running.id  # the ballistic phase does not know its grasp
         self._fan_out(cls.from_data(data, **extra))
 
     async def _sample(self) -> None:

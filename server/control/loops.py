@@ -18,6 +18,13 @@ from typing import Any
 
 import numpy as np
 
+from server.control.events import (
+    GraspBallistic,
+    GraspEvent,
+    GraspOutcome,
+    GraspProbe,
+    GraspRepetition,
+)
 from server.control.grasp import (
     GraspParams,
     Outcome,
@@ -181,6 +188,18 @@ class GraspRecord:
             "final_error_mm": self.final_error_mm,
         }
 
+    def outcome_event(self) -> GraspOutcome:
+        return GraspOutcome(
+            self.id,
+            time.time(),
+            outcome=None if self.outcome is None else str(self.outcome),
+            reason=self.reason,
+            repetitions=len(self.repetitions),
+            final_error_mm=self.final_error_mm,
+            started=self.started,
+            ended=self.ended,
+        )
+
 
 Listener = Callable[[str, dict[str, Any]], None]
 
@@ -220,9 +239,9 @@ class GraspLoop:
         """Set when a cancel begins: a command dropped at its gate from then on is the
         cancel's doing, not a fault."""
 
-    def _emit(self, kind: str, data: dict[str, Any]) -> None:
+    def _emit(self, event: GraspEvent) -> None:
         if self.listener is not None:
-            self.listener(kind, data)
+            self.listener(event.KIND, event.data())
 
     def _arm_xyz(self) -> np.ndarray:
         pose = self.rig.arm.pose()
@@ -265,7 +284,7 @@ class GraspLoop:
             self.vergence.release()
             record.state = "done"
             record.ended = time.time()
-            self._emit("grasp_outcome", record.as_dict())
+            self._emit(record.outcome_event())
             err = record.final_error_mm
             log.info(
                 "grasp=%s method=%s outcome=%s repetitions=%d took_s=%.1f final_error_mm=%s "
@@ -330,7 +349,7 @@ class GraspLoop:
                     {"repetition": rep, "time": time.time(), "arm_mm": xyz.tolist(),
                      "probe_mm": est.probe.tolist(), "reached": False}
                 )  # fmt: skip
-                self._emit("grasp_probe", {"id": record.id, **record.repetitions[-1]})
+                self._emit(GraspProbe(record.id, **record.repetitions[-1]))
                 await self._move_by(est.probe)
                 feats = await look(self.rig, time.monotonic(), self.features)
                 continue
@@ -347,7 +366,7 @@ class GraspLoop:
                 "compute_ms": (time.monotonic() - t0) * 1000,
             }
             record.repetitions.append(entry)
-            self._emit("grasp_repetition", {"id": record.id, **entry})
+            self._emit(GraspRepetition(record.id, **entry))
             if step.reached:
                 await self._ballistic(xyz, est.delta, feats)
                 return
@@ -381,7 +400,7 @@ class GraspLoop:
         jaw = self.rig.arm.jaw_mm or p.jaw_open_mm
         size = self._object_size_mm(feats, jaw)
         plan = ballistic_plan(xyz, delta, size, p)
-        self._emit("grasp_ballistic", {"size_mm": size, "opening_mm": plan.opening_mm})
+        self._emit(GraspBallistic(None, time.time(), size, plan.opening_mm))
         obs = self._observation(feats)
         _, jac = lsq_displacement(
             obs.view("left"), obs.view("right"), p.stripe_length_mm,

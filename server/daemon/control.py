@@ -19,6 +19,7 @@ from collections import OrderedDict
 from collections.abc import Callable
 from typing import Any
 
+from server.control.events import GraspStarted
 from server.control.grasp import GraspParams
 from server.control.loops import (
     ALL_METHODS,
@@ -182,7 +183,8 @@ class ControlService:
             self._grasps.popitem(last=False)
         self._current, self._loop = record, loop
         self._task = asyncio.create_task(self._run(loop, record, movers), name=f"grasp-{record.id}")
-        self._emit("grasp_started", {"id": record.id, "method": method})
+        started = GraspStarted(record.id, record.started, method)
+        self._emit(started.KIND, started.data())
         log.debug("grasp=%s event=started method=%s", record.id, method)
         return record
 

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from server.control.events import GraspOutcome, GraspRepetition
 from server.devices.events import StateEvent
 
 
@@ -85,79 +86,47 @@ class GraspEventMessage:
 
 
 @dataclass(frozen=True)
-class RepetitionMessage:
-    """One look-and-move repetition: what the controller saw, estimated and commanded."""
+class RepetitionMessage(GraspRepetition):
+    """One look-and-move repetition: what the controller saw, estimated and commanded (the
+    event's fields, ``server.control.events.GraspRepetition``), and the object it puts O at."""
 
-    grasp_id: str
-    """The grasp it belongs to."""
-    repetition: int
-    """Its number within the grasp, from 1."""
-    time: float
-    """Unix time of the look."""
-    arm_mm: list[float]
-    """P: the gripper where the arm reported it (robot frame R)."""
-    estimate_mm: list[float]
-    """The estimated displacement P→O."""
     object_mm: list[float]
     """The estimated object O: ``arm_mm + estimate_mm``."""
-    error_mm: list[float]
-    """The estimated remaining error to the reference point, per axis."""
-    command_mm: list[float]
-    """The relative move sent to the arm after this look."""
-    reached: bool
-    """Every axis was within tolerance: the ballistic grasp follows."""
-    compute_ms: float
-    """Time spent estimating."""
 
     @classmethod
     def from_event(cls, data: dict[str, Any]) -> RepetitionMessage:
         arm = [float(v) for v in data["arm_mm"]]
         est = [float(v) for v in data["estimate_mm"]]
         return cls(
-            grasp_id=str(data["id"]),
-            repetition=int(data["repetition"]),
+            id=str(data["id"]),
             time=float(data["time"]),
+            repetition=int(data["repetition"]),
             arm_mm=arm,
             estimate_mm=est,
-            object_mm=[a + e for a, e in zip(arm, est, strict=True)],
             error_mm=[float(v) for v in data["error_mm"]],
             command_mm=[float(v) for v in data["command_mm"]],
             reached=bool(data["reached"]),
             compute_ms=float(data.get("compute_ms", 0.0)),
+            object_mm=[a + e for a, e in zip(arm, est, strict=True)],
         )
 
 
 @dataclass(frozen=True)
-class OutcomeMessage:
-    """How a grasp ended."""
-
-    grasp_id: str
-    """The grasp."""
-    outcome: str | None
-    """``succeeded``, ``failed``, ``unreachable``, ``lost_target``, ``timed_out``,
-    ``faulted`` or ``cancelled``."""
-    reason: str | None
-    """Why, in words."""
-    started: float
-    """Unix time the grasp started."""
-    ended: float | None
-    """Unix time it ended."""
-    repetitions: int
-    """How many look-and-move repetitions ran."""
-    final_error_mm: list[float] | None
-    """The estimated per-axis error to the reference point when the loop stopped."""
+class OutcomeMessage(GraspOutcome):
+    """How a grasp ended (the event's fields, ``server.control.events.GraspOutcome``)."""
 
     @classmethod
     def from_event(cls, data: dict[str, Any]) -> OutcomeMessage:
         final, outcome = data.get("final_error_mm"), data.get("outcome")
         return cls(
-            grasp_id=str(data["id"]),
+            id=str(data["id"]),
+            time=float(data.get("time") or data.get("ended") or data["started"]),
             outcome=None if outcome is None else str(outcome),
             reason=data.get("reason"),
+            repetitions=int(data.get("repetitions") or 0),
+            final_error_mm=None if final is None else [float(v) for v in final],
             started=float(data["started"]),
             ended=data.get("ended"),
-            repetitions=len(data.get("repetitions") or ()),
-            final_error_mm=None if final is None else [float(v) for v in final],
         )
 
 
