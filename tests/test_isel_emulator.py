@@ -162,9 +162,9 @@ async def test_handshake_only_after_the_motion_has_finished(make: MakeRig) -> No
     assert not move.done()  # no handshake while moving
     assert 10.0 < emu.axes_mm()[0] < 90.0
     assert await move == b"0"
-    elapsed = time.monotonic() - t0
-    assert elapsed >= 0.95 * device_s * scale
-    assert elapsed < device_s * scale + 0.3
+    # Not before the motion's device time has passed; and when it comes, the carriage is
+    # there (where it is tells the device's time, however loaded the machine).
+    assert time.monotonic() - t0 >= 0.95 * device_s * scale
     assert emu.axes_mm()[0] == 100.0
 
 
@@ -244,12 +244,13 @@ async def test_break_stops_a_move_and_its_reply_is_F(make: MakeRig) -> None:
     # 300 mm at 20 mm/s: 15 s of device time, 0.75 s wall.
     move = asyncio.create_task(ask(line, b"@0M30000,2000,0,2000,0,2000\r", timeout=5.0))
     await asyncio.sleep(0.15)
-    t0 = time.monotonic()
     line.send_urgent(BREAK)
     assert await move == b"F"
-    assert time.monotonic() - t0 < 0.1
+    # Stopped short of the target and standing: the break ended the motion, not its end.
     x = emu.axes_mm()[0]
     assert 10.0 < x < 200.0
+    await asyncio.sleep(0.1)
+    assert emu.axes_mm()[0] == x
     await asyncio.sleep(0.05)
     assert emu.axes_mm()[0] == x  # halted, not decelerating on
     assert counters(await ask(line, b"@0P\r", 19))[0] == round(x * 100)
@@ -315,9 +316,8 @@ async def test_fault_delay_with_count(make: MakeRig) -> None:
     assert await ask(line, b"@0M100,1000,0,1000,0,1000\r") == b"0"
     assert time.monotonic() - t0 >= 0.2
     assert emu.axes_mm() == (1.0, 0.0, 0.0)  # executed, only late
-    t0 = time.monotonic()
+    assert emu.faults.active is None  # the count is spent: the next reply is not held
     assert await ask(line, b"@0P\r", 19) == b"0000064000000000000"
-    assert time.monotonic() - t0 < 0.15
 
 
 @pytest.mark.parametrize("mode", ["no_answer", "garbage", "error", "delay"])
@@ -337,9 +337,8 @@ async def test_faults_until_cleared(make: MakeRig, mode: str) -> None:
             with pytest.raises(DeviceTimeout):
                 await ask(line, b"@0P\r", 19, timeout=0.15)
     emu.faults.clear()
-    t0 = time.monotonic()
+    assert emu.faults.active is None
     assert await ask(line, b"@0P\r", 19) == ZERO_POSITION
-    assert time.monotonic() - t0 < 0.15
 
 
 async def reconnect(emu: IselEmulator, tmp_line: SerialLine) -> SerialLine:

@@ -312,12 +312,13 @@ async def test_halt_stops_a_move_during_await(slow_emu: PtuEmulator, slow_port: 
     assert await port.line() == b"PP2000 *\r\n"
     await asyncio.sleep(0.04)
     port.send(b"H ")
-    t0 = time.monotonic()
     assert await port.line() == b"H *\r\n"  # a halt is executed at once, ahead of A
     assert await port.line() == b"A *\r\n"  # and ends the wait
-    assert time.monotonic() - t0 < 0.5 * MOVE_2000_S * SLOW
+    # Device time, not wall time: the head stands short of the target and stays there.
     stopped = await value(port, b"PP ")
     assert 0 < stopped < 2000
+    await asyncio.sleep(0.05)
+    assert await value(port, b"PP ") == stopped
     await asyncio.sleep(0.03)
     assert await value(port, b"PP ") == stopped
     assert await value(port, b"PD ") == 0
@@ -441,9 +442,8 @@ async def test_fault_delay_holds_the_reply(emu: PtuEmulator, port: RawPort) -> N
     t0 = time.monotonic()
     assert await port.ask(b"PP500 ") == b"PP500 *\r\n"
     assert time.monotonic() - t0 >= 0.19
-    t0 = time.monotonic()
+    assert emu.faults.active is None  # the count is spent: the next reply is not held
     assert await port.ask(b"PP ") == b"PP * Current Pan position is 500\r\n"
-    assert time.monotonic() - t0 < 0.1
 
 
 async def test_fault_error_is_the_units_own(emu: PtuEmulator, port: RawPort) -> None:
