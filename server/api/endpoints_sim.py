@@ -40,7 +40,9 @@ def fault_states(ctx: Context) -> dict[str, Any]:
     for name, sw in switches.items():
         f = sw.active
         out[name] = None if f is None else {"mode": f.mode, "count": f.count, "delay_s": f.delay_s}
-    return {"faults": out}
+    # The modes each device takes, so that a client (the dashboard) lists them from here.
+    modes = {name: list(CAMERA_MODES if name in names.CAMERAS else SERIAL_MODES) for name in out}
+    return {"faults": out, "modes": modes}
 
 
 async def place_object(ctx: Context, params: dict[str, Any]) -> Any:

@@ -17,13 +17,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from server.devices.camera.frame import CCIR_SIZE
 from server.experiments.scenario import Scenario, TrialSpec, trials
 from server.experiments.trial import make_rig
 from server.sim.render import Renderer
 from server.sim.rig import SimRig
 
-SIZE = (768, 576)
-SIZES = ((384, 288), (768, 576), (1536, 1152))
+SIZE = CCIR_SIZE
+SIZES = ((SIZE[0] // 2, SIZE[1] // 2), SIZE, (SIZE[0] * 2, SIZE[1] * 2))
 """Image sizes of the growth measurement (half, the cameras' own, double)."""
 
 Pair = tuple[np.ndarray, np.ndarray]

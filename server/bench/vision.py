@@ -36,6 +36,7 @@ import numpy as np
 
 from server.bench.frames import Pair
 from server.bench.timing import summary, time_calls
+from server.devices.camera.frame import CCIR_SIZE
 from server.pipeline.features import (
     LEFT,
     FeatureParams,
@@ -87,7 +88,7 @@ def simple_blob_detector(min_area: int, max_area: float) -> cv2.SimpleBlobDetect
     return cv2.SimpleBlobDetector.create(p)
 
 
-def make_methods(width: int = 768, height: int = 576) -> dict[str, PairFn]:
+def make_methods(width: int = CCIR_SIZE[0], height: int = CCIR_SIZE[1]) -> dict[str, PairFn]:
     from skimage.measure import label, regionprops
 
     fp = FeatureParams()
@@ -177,7 +178,9 @@ def _compare(pairs: list[Pair], rounds: int) -> dict[str, Any]:
     gc.collect()
     samples = interleaved(methods, pairs, rounds)
     floor_median = float(np.median(samples["floor"]))
-    sbd = simple_blob_detector(fp.segmentation.min_area, 768 * 576 / 4).getParams()
+    sbd = simple_blob_detector(
+        fp.segmentation.min_area, CCIR_SIZE[0] * CCIR_SIZE[1] / 4
+    ).getParams()
     config = {
         "min_area": fp.segmentation.min_area,
         "ours_contrast": fp.segmentation.contrast,
@@ -357,7 +360,7 @@ def by_size(sized: dict[tuple[int, int], list[Pair]], rounds: int) -> list[dict[
                 "features_found": found,
             }
         )
-    ref = next((r for r in rows if (r["width"], r["height"]) == (768, 576)), rows[0])
+    ref = next((r for r in rows if (r["width"], r["height"]) == CCIR_SIZE), rows[0])
     for r in rows:
         r["ours_vs_768x576"] = r["ours"]["median_ms"] / ref["ours"]["median_ms"]
     return rows

@@ -9,7 +9,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-WIDTH, HEIGHT = 768, 576  # CCIR frames of the Sony AVC-D7CE
+from server.devices.camera.frame import CCIR_SIZE
+
+WIDTH, HEIGHT = CCIR_SIZE
 
 
 @dataclass(frozen=True)

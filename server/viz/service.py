@@ -31,6 +31,7 @@ from server.daemon.supervisor import Supervisor
 from server.devices import names
 from server.devices.arm.base import ArmBase
 from server.devices.camera.base import CameraBase
+from server.devices.camera.frame import CCIR_SIZE
 from server.viz.layers import controller_layer, static_layer, truth_layer
 from server.viz.nodes import Node
 from server.viz.views import (
@@ -47,7 +48,7 @@ from server.viz.writer import SceneWriter
 
 log = logging.getLogger("graspd.viz")
 
-DEFAULT_IMAGE_SIZE = (768, 576)
+DEFAULT_IMAGE_SIZE = CCIR_SIZE
 """CCIR frames, until a camera has delivered one."""
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 LEGEND = """\

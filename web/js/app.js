@@ -17,9 +17,8 @@ const STEPS = {
   "mm-arm": [1, 5, 10, 25, 50],
 };
 const DEFAULT_STEP = { deg: 1, "mm-stand": 5, "mm-arm": 10 };
-const SERIAL_MODES = ["no_answer", "garbage", "disconnect", "delay", "error"];
-const CAMERA_MODES = ["no_frames", "frozen", "black"];
-const FAULT_DEVICES = ["ptu_left", "ptu_right", "stand", "arm", "camera_left", "camera_right"];
+// The simulator's fault switches and their modes, by device, as GET sim/faults lists them.
+let faultModes = {};
 const QUIET = new Set(["ready>moving", "moving>ready"]); // motion itself: not logged
 
 const api = new Api();
@@ -146,6 +145,8 @@ function render() {
   $("#reset").classList.toggle("attention", !!estop.latched || faulted.length > 0);
 
   renderChips(devices);
+  const jaws = devices.arm?.info?.jaw_range_mm;
+  if (jaws) [$("#jaw-width").min, $("#jaw-width").max] = jaws.map(String);  // the device's own range
   renderOverview(devices);
   for (const name of ["ptu_left", "ptu_right", "stand", "arm"]) renderDevice(name, devices[name]);
   for (const side of ["left", "right"]) renderCamera(side, devices[`camera_${side}`]);
@@ -750,6 +751,7 @@ async function refreshSim(fill) {
       simFilled = true;
     }
     renderFaults(faults.faults);
+    setFaultModes(faults.modes || {});
   } catch (err) {
     report("Reading the simulator", err);
   }
@@ -776,15 +778,25 @@ function numbers(form, names) {
   return out;
 }
 
-function bindSim() {
+function setFaultModes(modes) {
+  if (JSON.stringify(modes) === JSON.stringify(faultModes)) return;
+  faultModes = modes;
   const dev = $("#sim-fault").device;
-  for (const d of FAULT_DEVICES) dev.append(new Option(d, d));
-  const modes = () => {
-    const m = $("#sim-fault").mode;
-    m.replaceChildren(...(dev.value.startsWith("camera") ? CAMERA_MODES : SERIAL_MODES).map((x) => new Option(x, x)));
-  };
-  dev.addEventListener("change", modes);
-  modes();
+  const chosen = dev.value;
+  dev.replaceChildren(...Object.keys(modes).map((d) => new Option(d, d)));
+  if (chosen in modes) dev.value = chosen;
+  showModes();
+}
+
+function showModes() {
+  const f = $("#sim-fault");
+  const chosen = f.mode.value;
+  f.mode.replaceChildren(...(faultModes[f.device.value] || []).map((x) => new Option(x, x)));
+  if ([...f.mode.options].some((o) => o.value === chosen)) f.mode.value = chosen;
+}
+
+function bindSim() {
+  $("#sim-fault").device.addEventListener("change", showModes);
   $("#sim-object").addEventListener("submit", (e) => {
     e.preventDefault();
     const f = e.target;

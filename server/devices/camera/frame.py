@@ -6,6 +6,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+CCIR_SIZE = (768, 576)
+"""Width and height of the rig's CCIR frames (the Sony AVC-D7CE on the frame grabber), in
+pixels: the simulator renders them, the 3-D view and the bench assume them until a frame
+says otherwise."""
+
 
 @dataclass(frozen=True)
 class Frame:
