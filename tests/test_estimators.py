@@ -78,7 +78,7 @@ def _trial(rng: np.random.Generator, delta_deg: float, steps: int = 5) -> dict[s
         )
         assert obs.complete(), f"step {k}: not all features seen: {feats}"
         truth = o - p
-        deltas = {m: e.estimate(obs, p).delta for m, e in ests.items()}
+        deltas = {m: e.estimate(obs, p).displacement for m, e in ests.items()}
         if k >= 2:  # after the adaptive method has seen two moves
             for m, d in deltas.items():
                 errors[m].append(float(np.linalg.norm(d - truth)))

@@ -78,7 +78,7 @@ def estimate_step(scene: Scene, calls: int) -> dict[str, Any]:
         call()  # warm-up (and the adaptive estimator's first look)
         gc.collect()
         out[method] = summary(time_calls(call, calls), "us")
-        delta = est.estimate(*a).delta
+        delta = est.estimate(*a).displacement
     xyz = a[1]
     gc.collect()
     out["approach_step"] = summary(

@@ -75,19 +75,19 @@ class Step:
     reached: bool
 
 
-def approach_step(delta: np.ndarray, arm_xyz: np.ndarray, p: GraspParams) -> Step:
+def approach_step(displacement: np.ndarray, arm_xyz: np.ndarray, params: GraspParams) -> Step:
     """Eq 8 toward the reference point D_x before the object, along the gripper's axis."""
-    u = radial(arm_xyz + delta)
-    error = delta - p.d_x_mm * u
-    reached = bool(np.all(np.abs(error) <= p.tolerance_mm))
-    cmd = control_step(delta, p.gains, p.d_x_mm, u)
-    small = (np.abs(cmd) < p.min_step_mm) & (np.abs(error) > p.tolerance_mm)
+    u = radial(arm_xyz + displacement)
+    error = displacement - params.d_x_mm * u
+    reached = bool(np.all(np.abs(error) <= params.tolerance_mm))
+    cmd = control_step(displacement, params.gains, params.d_x_mm, u)
+    small = (np.abs(cmd) < params.min_step_mm) & (np.abs(error) > params.tolerance_mm)
     cmd = np.where(small, error, cmd)
     n = float(np.linalg.norm(cmd))
-    if n > p.max_step_mm:
-        cmd = cmd * (p.max_step_mm / n)
+    if n > params.max_step_mm:
+        cmd = cmd * (params.max_step_mm / n)
     # Never ask for P below the table clearance: a wrong estimate stops at the floor.
-    cmd[2] = max(float(cmd[2]), p.z_min_mm - float(arm_xyz[2]))
+    cmd[2] = max(float(cmd[2]), params.z_min_mm - float(arm_xyz[2]))
     return Step(error, cmd, reached)
 
 
@@ -103,14 +103,14 @@ class BallisticPlan:
 
 
 def ballistic_plan(
-    arm_xyz: np.ndarray, delta: np.ndarray, object_size_mm: float | None, p: GraspParams
+    arm_xyz: np.ndarray, displacement: np.ndarray, object_size_mm: float | None, params: GraspParams
 ) -> BallisticPlan:
     """The open-loop grasp (the paper's section 6): over the object, down, open, close, lift."""
-    o = arm_xyz + delta
-    above = np.array([o[0], o[1], max(o[2] + p.clearance_mm, arm_xyz[2])])
-    z = max(o[2] + p.grasp_height_mm, p.z_min_mm)
+    o = arm_xyz + displacement
+    above = np.array([o[0], o[1], max(o[2] + params.clearance_mm, arm_xyz[2])])
+    z = max(o[2] + params.grasp_height_mm, params.z_min_mm)
     grasp = np.array([o[0], o[1], z])
-    lift = grasp + np.array([0.0, 0.0, p.lift_mm])
+    lift = grasp + np.array([0.0, 0.0, params.lift_mm])
     size = object_size_mm if object_size_mm and math.isfinite(object_size_mm) else 20.0
-    opening = min(p.jaw_open_mm, size + p.grasp_margin_mm)
+    opening = min(params.jaw_open_mm, size + params.grasp_margin_mm)
     return BallisticPlan(above, grasp, lift, opening)

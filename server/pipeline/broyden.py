@@ -56,5 +56,5 @@ class BroydenEstimator:
         elif moved is not None and float(np.linalg.norm(moved[0])) >= self.min_move_mm:
             dq, ds = moved
             self.j = self.j + np.outer(ds - self.j @ dq, dq) / float(dq @ dq)
-        delta = np.asarray(np.linalg.lstsq(self.j, obs.separations(), rcond=None)[0])
-        return Estimate(delta, self.method, self.j)
+        displacement = np.asarray(np.linalg.lstsq(self.j, obs.separations(), rcond=None)[0])
+        return Estimate(displacement, self.method, self.j)

@@ -64,13 +64,20 @@ class StereoObservation:
 
 @dataclass(frozen=True)
 class Estimate:
-    delta: np.ndarray
-    """Estimated displacement from the gripper point P to the object point O, robot frame, mm."""
+    displacement: np.ndarray
+    """Estimated displacement Δ from the gripper point P to the object point O, robot frame,
+    mm."""
     method: str
     jacobian: np.ndarray | None = None
     """The 4 x 3 image Jacobian used (lsq, adaptive)."""
     probe: np.ndarray | None = None
     """A move the method asks for before it can estimate (exploratory moves), mm."""
+
+    @property
+    def delta(self) -> np.ndarray:
+        """The old name of ``displacement``, kept while ``control/loops.py`` still reads it
+        (another change is rewriting that file); ``delta`` alone means δ elsewhere."""
+        return self.displacement
 
 
 class Estimator(Protocol):
@@ -114,16 +121,17 @@ class DisplacementEstimator:
         left, right = obs.view("left"), obs.view("right")
         g_w = obs.jaw_mm + self.stripe_width_mm
         if self.method == "paper":
-            delta, _ = paper_displacement(left, right, self.G_l, g_w)
+            displacement, _ = paper_displacement(left, right, self.G_l, g_w)
             # The paper's gripper pointed along x, so its stripes gave the x and y directions.
             # Ours points radially (no wrist yaw): its eqs then give the displacement in the
             # gripper's axes, which the arm's reported heading turns into the robot's.
             c, s_ = math.cos(obs.gripper_yaw), math.sin(obs.gripper_yaw)
-            delta = np.array([c * delta[0] - s_ * delta[1], s_ * delta[0] + c * delta[1], delta[2]])
-            return Estimate(delta, "paper")
-        delta, j_model = lsq_displacement(left, right, self.G_l, g_w, obs.gripper_yaw)
+            d = displacement
+            displacement = np.array([c * d[0] - s_ * d[1], s_ * d[0] + c * d[1], d[2]])
+            return Estimate(displacement, "paper")
+        displacement, j_model = lsq_displacement(left, right, self.G_l, g_w, obs.gripper_yaw)
         if self.method == "lsq":
-            return Estimate(delta, "lsq", j_model)
+            return Estimate(displacement, "lsq", j_model)
         return self._adaptive(obs, arm_xyz, j_model)
 
     def _adaptive(self, obs: StereoObservation, arm_xyz: np.ndarray, j_model: np.ndarray):
@@ -145,8 +153,8 @@ class DisplacementEstimator:
         self._last_points, self._last_arm = pts, np.array(arm_xyz, float)
         self._last_scales = scales
         j = self.rls.jacobian(j_model)
-        delta = np.asarray(np.linalg.lstsq(j, obs.separations(), rcond=None)[0])
-        return Estimate(delta, "adaptive", j)
+        displacement = np.asarray(np.linalg.lstsq(j, obs.separations(), rcond=None)[0])
+        return Estimate(displacement, "adaptive", j)
 
     def cameras_moved(self) -> None:
         """The head moved (vergence): image motion since the last frame is not the arm's."""

@@ -79,12 +79,12 @@ LEFT = np.array([-1.0, 0.0])  # image of robot +y
 
 
 def find_gripper(
-    blobs: list[Blob], p: FeatureParams, seg: Segmentation | None = None
+    blobs: list[Blob], params: FeatureParams, seg: Segmentation | None = None
 ) -> GripperFeatures | None:
     # Plain floats for the 2-vectors: numpy's dot and norm of two elements go through BLAS,
     # which costs more than the arithmetic and leaves its worker threads spinning on the
     # other cores.
-    stripes = [b for b in blobs if b.elongation >= p.stripe_min_elongation]
+    stripes = [b for b in blobs if b.elongation >= params.stripe_min_elongation]
     dirs = [(math.cos(b.orientation), math.sin(b.orientation)) for b in stripes]
     lengths: dict[int, float] = {}  # sub-pixel lengths, each stripe's once
 
@@ -94,7 +94,7 @@ def find_gripper(
         return lengths[i]
 
     best: tuple[float, tuple[float, ...], int, int] | None = None
-    max_angle = math.radians(p.stripe_max_angle_deg)
+    max_angle = math.radians(params.stripe_max_angle_deg)
     for i, a in enumerate(stripes):
         for j in range(i + 1, len(stripes)):
             b = stripes[j]
@@ -102,7 +102,7 @@ def find_gripper(
             if da > max_angle:
                 continue
             ratio = max(a.length, b.length) / max(min(a.length, b.length), 1e-6)
-            if ratio > p.stripe_max_length_ratio:
+            if ratio > params.stripe_max_length_ratio:
                 continue
             (ax, ay), (bx, by) = dirs[i], dirs[j]
             if ax * bx + ay * by < 0:  # b's direction the way a's points
@@ -137,15 +137,15 @@ def find_gripper(
 
 
 def find_object(
-    blobs: list[Blob], gripper: GripperFeatures | None, p: FeatureParams
+    blobs: list[Blob], gripper: GripperFeatures | None, params: FeatureParams
 ) -> ObjectFeatures | None:
     taken = {s.label for s in gripper.stripes} if gripper else set()
     candidates = [
         b
         for b in blobs
         if b.label not in taken
-        and b.area >= p.object_min_area
-        and b.elongation < p.stripe_min_elongation
+        and b.area >= params.object_min_area
+        and b.elongation < params.stripe_min_elongation
     ]
     if not candidates:
         return None
@@ -158,18 +158,18 @@ def _inside(bbox: tuple[int, int, int, int], w: int, h: int) -> bool:
     return x > 0 and y > 0 and x + bw < w and y + bh < h
 
 
-def extract(img: np.ndarray, p: FeatureParams | None = None) -> ImageFeatures:
-    p = p or FeatureParams()
-    return features_of(segment(img, p.segmentation), p)
+def extract(img: np.ndarray, params: FeatureParams | None = None) -> ImageFeatures:
+    params = params or FeatureParams()
+    return features_of(segment(img, params.segmentation), params)
 
 
-def features_of(seg: Segmentation, p: FeatureParams) -> ImageFeatures:
+def features_of(seg: Segmentation, params: FeatureParams) -> ImageFeatures:
     """The features of a frame's segmentation (``extract`` after ``segment``)."""
     # A blob cut by the image border has a false centroid and length: not trusted.
     h, w = seg.shape
     whole = [b for b in seg.blobs if _inside(b.bbox, w, h)]
-    g = find_gripper(whole, p, seg)
-    o = find_object(whole, g, p)
+    g = find_gripper(whole, params, seg)
+    o = find_object(whole, g, params)
     width = None
     if o is not None:
         across = g.lateral_dir if g is not None else LEFT

@@ -154,11 +154,11 @@ def paper_displacement(
 
 
 def control_step(
-    delta: np.ndarray, gains: tuple[float, float, float], d_x: float, radial: np.ndarray
+    displacement: np.ndarray, gains: tuple[float, float, float], d_x: float, radial: np.ndarray
 ) -> np.ndarray:
     """Eq 8: Δx = K_x(Δx_o + Δx_h + Δx_v − D_x), Δy = K_y(...), Δz = K_z(...).
 
     D_x is taken toward the base along the gripper's axis (RIG.md), ``radial`` its unit
     horizontal direction.
     """
-    return np.asarray(gains) * (delta - d_x * radial)
+    return np.asarray(gains) * (displacement - d_x * radial)

@@ -116,27 +116,29 @@ def _from_mean(mean: np.ndarray) -> np.ndarray:
 
 
 def background_small(
-    img: np.ndarray, p: SegmentationParams, sums: np.ndarray | None = None
+    img: np.ndarray, params: SegmentationParams, sums: np.ndarray | None = None
 ) -> np.ndarray:
     """The background estimate at 1 / ``background_scale`` of the frame's size (``sums``:
     the frame's ``tile_stats`` sums, if at hand)."""
     h, w = img.shape
-    s = p.background_scale
+    s = params.background_scale
     if _sums_are_area(h, w, s):  # the same, in a fraction of the time
         return _from_mean(_area_mean(_tile_sums(img, s) if sums is None else sums, s))
     return _from_mean(cv2.resize(img, (w // s, h // s), interpolation=cv2.INTER_AREA))
 
 
-def background(img: np.ndarray, p: SegmentationParams) -> np.ndarray:
+def background(img: np.ndarray, params: SegmentationParams) -> np.ndarray:
     """The background estimate over the whole frame (``background_small`` upsampled)."""
     h, w = img.shape
-    return np.asarray(cv2.resize(background_small(img, p), (w, h), interpolation=cv2.INTER_LINEAR))
+    return np.asarray(
+        cv2.resize(background_small(img, params), (w, h), interpolation=cv2.INTER_LINEAR)
+    )
 
 
-def binarise(img: np.ndarray, p: SegmentationParams) -> tuple[np.ndarray, np.ndarray]:
+def binarise(img: np.ndarray, params: SegmentationParams) -> tuple[np.ndarray, np.ndarray]:
     """Mask of bright pixels (uint8 0/255) and the background it was measured against."""
-    bg = background(img, p)
-    level = cv2.add(bg, np.full_like(bg, p.contrast))
+    bg = background(img, params)
+    level = cv2.add(bg, np.full_like(bg, params.contrast))
     return np.asarray(cv2.compare(img, level, cv2.CMP_GT)), bg
 
 
@@ -251,12 +253,12 @@ class Segmentation:
         return np.asarray(cv2.subtract(img, self._bg.region(x0, y0, x1, y1)))
 
 
-def _weights(above: np.ndarray, p: SegmentationParams) -> np.ndarray:
+def _weights(above: np.ndarray, params: SegmentationParams) -> np.ndarray:
     """Moment weights: the contrast over the background on bright pixels (above ``contrast``),
     saturated (the interior weighs evenly whatever the light, while anti-aliased edge pixels
     keep the centroid sub-pixel); 0 elsewhere, so that they are also the mask."""
-    _, bright = cv2.threshold(above, p.contrast, 0, cv2.THRESH_TOZERO)
-    cv2.threshold(bright, 2 * p.contrast, 0, cv2.THRESH_TRUNC, dst=bright)
+    _, bright = cv2.threshold(above, params.contrast, 0, cv2.THRESH_TOZERO)
+    cv2.threshold(bright, 2 * params.contrast, 0, cv2.THRESH_TRUNC, dst=bright)
     return np.asarray(bright)
 
 
@@ -300,13 +302,13 @@ def _segmentation(
     return Segmentation(blobs, img, bg, {b.label: wt for _, b, wt in found}, windows)
 
 
-def segment_whole_frame(img: np.ndarray, p: SegmentationParams | None = None) -> Segmentation:
+def segment_whole_frame(img: np.ndarray, params: SegmentationParams | None = None) -> Segmentation:
     """``segment`` by thresholding and labelling the whole frame: the reference, and the
     path for frame sizes that are not a multiple of the background scale."""
-    p = p or SegmentationParams()
-    mask, full = binarise(img, p)
+    params = params or SegmentationParams()
+    mask, full = binarise(img, params)
     above = np.asarray(cv2.subtract(img, full))
-    weights = np.asarray(cv2.min(above, 2 * p.contrast))
+    weights = np.asarray(cv2.min(above, 2 * params.contrast))
     # Labels alone, and boxes from the components' outer contours: the statistics pass of
     # connectedComponentsWithStats walks every pixel, background included.
     _, labels = cv2.connectedComponents(mask, connectivity=8)
@@ -320,7 +322,7 @@ def segment_whole_frame(img: np.ndarray, p: SegmentationParams | None = None) ->
         i = int(labels[cy, cx])
         roi_lab = labels[y : y + h, x : x + w] == i
         area = int(np.count_nonzero(roi_lab))
-        if area < p.min_area:
+        if area < params.min_area:
             continue
         weight = weights[y : y + h, x : x + w] * roi_lab
         blob = _measure(area, weight, x, y, i)
@@ -332,7 +334,7 @@ def segment_whole_frame(img: np.ndarray, p: SegmentationParams | None = None) ->
 
 
 def candidate_boxes(
-    tile_top: np.ndarray, small: np.ndarray, p: SegmentationParams
+    tile_top: np.ndarray, small: np.ndarray, params: SegmentationParams
 ) -> list[list[int]]:
     """Disjoint boxes [x0, y0, x1, y1] (in tiles) that hold every component of the frame whole.
 
@@ -345,8 +347,8 @@ def candidate_boxes(
     merged: then no box holds part of another's components (a component reaching past a
     box's edge would share a group with the box's tiles).
     """
-    s = p.background_scale
-    lo = cv2.erode(cv2.add(small, p.contrast), _AROUND)
+    s = params.background_scale
+    lo = cv2.erode(cv2.add(small, params.contrast), _AROUND)
     cand = cv2.compare(tile_top, lo, cv2.CMP_GE)
     contours, _ = cv2.findContours(cand, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     boxes = []
@@ -389,7 +391,7 @@ def _disjoint(rects: Sequence[Sequence[int]]) -> bool:
 
 
 def _components(
-    weights: np.ndarray, x0: int, y0: int, first_label: int, p: SegmentationParams
+    weights: np.ndarray, x0: int, y0: int, first_label: int, params: SegmentationParams
 ) -> tuple[list[Found], int]:
     """The blobs of a box's ``weights`` (at x0, y0 in the frame; 0 off the bright pixels)
     and the next free label."""
@@ -414,7 +416,7 @@ def _components(
             weight = weight * (labels[y : y + h, x : x + w] == i)
             label = first_label + i - 1
         area = cv2.countNonZero(weight)
-        if area < p.min_area:
+        if area < params.min_area:
             continue
         blob = _measure(area, weight, x0 + x, y0 + y, label)
         if blob is not None:
@@ -423,12 +425,12 @@ def _components(
 
 
 def segment_boxes(
-    img: np.ndarray, small: np.ndarray, boxes: list[list[int]], p: SegmentationParams
+    img: np.ndarray, small: np.ndarray, boxes: list[list[int]], params: SegmentationParams
 ) -> Segmentation:
     """The blobs in ``boxes`` (``candidate_boxes``): the full-resolution background,
     threshold, components and moments there alone."""
     h, w = img.shape
-    s = p.background_scale
+    s = params.background_scale
     bg = Background(small, s)
     found: list[Found] = []
     windows: list[Window] = []
@@ -443,34 +445,36 @@ def segment_boxes(
         window = np.asarray(cv2.subtract(np.ascontiguousarray(img[oy : oy + uh, ox : ox + uw]), up))
         windows.append((pad, ox, oy, window))
         # img > background + contrast (saturated at 255) is img - background > contrast.
-        weights = _weights(window[y0 - oy : y1 - oy, x0 - ox : x1 - ox], p)
-        more, label = _components(weights, x0, y0, label, p)
+        weights = _weights(window[y0 - oy : y1 - oy, x0 - ox : x1 - ox], params)
+        more, label = _components(weights, x0, y0, label, params)
         found += more
     return _segmentation(img, bg, found, windows)
 
 
-def segment_tiled(img: np.ndarray, p: SegmentationParams | None = None) -> Segmentation:
+def segment_tiled(img: np.ndarray, params: SegmentationParams | None = None) -> Segmentation:
     """``segment`` coarse to fine (the frame's size a multiple of the background scale, and
     ``crops_exact`` for it)."""
-    p = p or SegmentationParams()
-    sums, tops = tile_stats(img, p.background_scale)
-    small = background_small(img, p, sums)
-    return segment_boxes(img, small, candidate_boxes(tops, small, p), p)
+    params = params or SegmentationParams()
+    sums, tops = tile_stats(img, params.background_scale)
+    small = background_small(img, params, sums)
+    return segment_boxes(img, small, candidate_boxes(tops, small, params), params)
 
 
-def tiled(shape: tuple[int, ...], p: SegmentationParams) -> bool:
+def tiled(shape: tuple[int, ...], params: SegmentationParams) -> bool:
     """Whether ``segment`` goes coarse to fine on frames of this shape."""
     h, w = shape[:2]
-    s = p.background_scale
-    return s > 1 and h % s == 0 and w % s == 0 and p.contrast > 0 and crops_exact(h, w, s)
+    s = params.background_scale
+    return s > 1 and h % s == 0 and w % s == 0 and params.contrast > 0 and crops_exact(h, w, s)
 
 
-def segment(img: np.ndarray, p: SegmentationParams | None = None) -> Segmentation:
+def segment(img: np.ndarray, params: SegmentationParams | None = None) -> Segmentation:
     """Connected bright components with their moments, in the order the whole frame's
     contours come in. Coarse to fine where the frame's size allows (``tiled``), else over
     the whole frame: the same blobs either way."""
-    p = p or SegmentationParams()
-    return segment_tiled(img, p) if tiled(img.shape, p) else segment_whole_frame(img, p)
+    params = params or SegmentationParams()
+    return (
+        segment_tiled(img, params) if tiled(img.shape, params) else segment_whole_frame(img, params)
+    )
 
 
 # -- measures of one blob -----------------------------------------------------------------------
