@@ -26,7 +26,8 @@ lint: $(STAMP)
 	$(BIN)/mypy
 	$(BIN)/lint-imports
 
-# The whole suite. test-fast leaves out the tests marked slow; test-slow runs only them
+# The whole suite. test-fast (about a minute) leaves out the files and tests marked slow;
+# test-slow runs only them
 # (the wheel built, installed in a fresh virtual environment and started, ...).
 test: lint
 	$(BIN)/pytest -q

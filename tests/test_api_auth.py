@@ -22,6 +22,8 @@ from server.api.auth import Auth
 from server.api.settings import ApiSettings
 from server.daemon.config import ServerConfig
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
+
 # The shared fixtures, bound under names that no test argument shadows.
 api_fixture = api_support.api_fixture
 make_client_fixture = api_support.make_client_fixture

@@ -11,6 +11,8 @@ from api_support import AUTH, TRANSPORTS, Caller, ready
 from server.daemon.config import DaemonConfig
 from server.daemon.supervisor import Supervisor
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
+
 # The shared fixtures, bound under names that no test argument shadows.
 api_fixture = api_support.api_fixture
 make_client_fixture = api_support.make_client_fixture

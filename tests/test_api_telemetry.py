@@ -12,6 +12,7 @@ import time
 from typing import Any
 
 import api_support
+import pytest
 from aiohttp import WSMsgType
 from api_support import AUTH, reply_to
 from conftest import until
@@ -21,6 +22,8 @@ from server.api.context import API_STATE
 from server.api.errors import dumps
 from server.api.messages import StateUpdate
 from server.api.telemetry import _StateUpdateText, merge_patch, pick
+
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
 
 # The shared fixtures, bound under names that no test argument shadows.
 api_fixture = api_support.api_fixture

@@ -26,6 +26,8 @@ from server.sim.arm import GripperPose
 from server.sim.clock import SimClock
 from server.sim.emulators.movemaster import MovemasterEmulator
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
+
 Rig = tuple[MovemasterEmulator, MovemasterArm]
 MakeRig = Callable[..., Awaitable[Rig]]
 

@@ -14,6 +14,8 @@ import pytest
 from server.bench.cli import add_bench_parser
 from server.bench.vision import METHODS
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
+
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="graspd")

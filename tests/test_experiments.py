@@ -14,6 +14,8 @@ from server.experiments.scenario import Scenario, load_scenario, sample_trial, t
 from server.experiments.trial import DISTURBANCES
 from server.tables import ConfigError
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
+
 
 def test_table1_prints_the_papers_layout_and_writes_json(tmp_path: Path, capsys) -> None:
     out = tmp_path / "t1.json"

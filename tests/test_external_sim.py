@@ -10,7 +10,10 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from test_daemon import ROOT, all_up, poll_until, serve, stop
+
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
 
 
 def test_serve_drives_a_separate_graspd_sim(tmp_path: Path) -> None:

@@ -28,6 +28,8 @@ from server.api.app import registry
 from server.api.websocket import MAX_MESSAGE_BYTES
 from server.devices.events import DeviceState, StateEvent
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
+
 TOKEN = "reliability-token"
 EXAMPLES = 12
 """Per operation and generation mode (positive, negative): about 600 requests in all."""

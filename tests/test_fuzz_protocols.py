@@ -41,6 +41,8 @@ from server.sim.emulators.isel import IselEmulator
 from server.sim.emulators.movemaster import MovemasterEmulator
 from server.sim.emulators.ptu import PtuEmulator
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
+
 EXAMPLES = 300
 FUZZ = settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck))
 COUNTS: dict[str, int] = {}

@@ -32,6 +32,8 @@ from server.pipeline.segmentation import (
     tile_stats,
 )
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
+
 _NEAR = np.ones((5, 5), np.uint8)
 
 

@@ -17,6 +17,7 @@ import sys
 import time
 from typing import Any
 
+import pytest
 from reliability_support import daemon, percentile, record, rig_config, serve_api
 
 from server.control.grasp import Outcome
@@ -26,6 +27,8 @@ VIEWERS = 10
 TICK_S = 0.010
 WINDOW_S = 6.0
 """Each measurement: a grasp, and the load going on until this many seconds have passed."""
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
+
 JITTER_P99_MS = 10.0
 """The issue's bound on the loop period's jitter at p99, under the load."""
 

@@ -271,10 +271,13 @@ async def test_moves_take_time_and_queries_report_the_moving_position(
     t0 = time.monotonic()
     assert await port.ask(b"PP2000 ") == b"*\r\n"
     await asyncio.sleep(0.05)
+    before = slow_emu.pan.position()
     mid = await value(port, b"PP ")
-    truth = slow_emu.pan.position()
+    after = slow_emu.pan.position()
     assert 0 < mid < 2000
-    assert abs(mid - truth) < 30  # the reply is the true position, a few ms old
+    # The reply is the true position at some instant of the exchange: device time, which a
+    # loaded machine cannot stretch the way it stretches the wall clock between two reads.
+    assert math.floor(before) <= mid <= math.ceil(after)
     assert await value(port, b"PD ") > 0
     assert await value(port, b"PO ") == 2000
     assert await port.ask(b"A ") == b"*\r\n"

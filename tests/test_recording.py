@@ -175,7 +175,7 @@ def _fake_grasp(control: FakeControl, grasp_id: str, repetitions: int) -> None:
         control.emit("grasp_repetition", {"id": grasp_id, **rep})
     control.emit("grasp_ballistic", {"size_mm": 15.0, "opening_mm": 22.0})
     outcome = {"id": grasp_id, "outcome": "succeeded", "reason": "held", "started": time.time()}
-    control.emit("grasp_outcome", {**outcome, "ended": time.time(), "repetitions": reps})
+    control.emit("grasp_outcome", {**outcome, "ended": time.time(), "repetitions": len(reps)})
 
 
 async def test_one_file_per_grasp(tmp_path: Path) -> None:

@@ -21,6 +21,8 @@ from server.api.openapi import document
 from server.api.settings import ApiSettings
 from server.devices.events import DeviceState
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
+
 TOKEN = "reliability-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 ROOT = Path(__file__).resolve().parents[1]

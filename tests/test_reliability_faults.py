@@ -33,6 +33,8 @@ from server.api.app import make_app
 from server.api.settings import ApiSettings
 from server.control.grasp import Outcome
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
+
 TOKEN = "reliability-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 TIMEOUT_S = 1.0

@@ -50,6 +50,8 @@ from server.devices.errors import DeviceReportedError, NotReady
 from server.devices.events import DeviceState
 from server.sim.rig import SimRig
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
+
 TOKEN = "reliability-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 

@@ -9,10 +9,13 @@ import signal
 from pathlib import Path
 
 import numpy as np
+import pytest
 from rig_support import embedded_daemon
 
 from server.daemon.config import DaemonConfig
 from server.sim.rig import SimRig
+
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
 
 
 async def _started(rig: SimRig, tmp: Path) -> SimRig:

@@ -33,6 +33,8 @@ from server.pipeline.segmentation import (
     tile_max,
 )
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
+
 TOL = 1e-9
 P = SegmentationParams()
 FP = FeatureParams()

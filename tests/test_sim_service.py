@@ -30,6 +30,8 @@ import serial
 from server.sim.mjpeg import FrameProducer
 from server.simserve.service import SimService
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
+
 ROOT = Path(__file__).resolve().parents[1]
 START_TIMEOUT_S = 15.0
 PORT_KEYS = {"ptu_left", "ptu_right", "stand", "arm", "camera_left", "camera_right", "control"}

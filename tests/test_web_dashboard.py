@@ -58,10 +58,14 @@ time_scale = 0.1
 speed = 0
 """
 
-pytestmark = pytest.mark.skipif(
-    not CHROMIUM.exists(),
-    reason="Debian's Chromium (/usr/bin/chromium) is not installed: apt-get install -y chromium",
-)
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(
+        not CHROMIUM.exists(),
+        reason="Debian's Chromium (/usr/bin/chromium) is not installed: "
+        "apt-get install -y chromium",
+    ),
+]
 
 
 # -- the daemon ------------------------------------------------------------------------------
