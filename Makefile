@@ -27,8 +27,8 @@ lint: $(STAMP)
 	$(BIN)/lint-imports
 
 # The whole suite. test-fast (about a minute) leaves out the files and tests marked slow;
-# test-slow runs only them
-# (the wheel built, installed in a fresh virtual environment and started, ...).
+# test-slow runs only them (the wheel built, installed in a fresh virtual environment and
+# started, the reliability and fuzz suites, the subprocess services, ...).
 test: lint
 	$(BIN)/pytest -q
 

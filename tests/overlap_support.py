@@ -24,7 +24,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from test_reliability_support import TxRecorder, is_motion
+from reliability_support import TxRecorder, is_motion
 
 from server.daemon.supervisor import Supervisor
 from server.devices.arm.kinematics import ArmGeometry, Workspace, in_workspace

@@ -330,7 +330,7 @@ async def test_a_wrong_body_never_crashes_the_daemon(api, rig) -> None:
 
 @pytest.mark.parametrize("method", ["broyden", "oracle"])
 async def test_every_method_of_the_tables_can_be_asked_for(call, rig, method: str) -> None:
-    sup, ctl = rig
+    _, ctl = rig
     status, started = await call("grasp.start", {"method": method})
     assert status == call.ok("grasp.start") and started["method"] == method, started
     record = await asyncio.wait_for(ctl.wait(started["id"]), 60)

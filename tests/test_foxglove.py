@@ -130,7 +130,7 @@ async def test_a_client_sees_the_channels_and_gets_a_jpeg_and_the_rigs_frames(li
         await client.until(lambda c: c.messages["/grasp/outcome"])
         reps = client.messages["/grasp/repetition"]
         assert [r["repetition"] for r in reps] == list(range(1, len(record.repetitions) + 1))
-        assert client.messages["/grasp/outcome"][0]["grasp_id"] == record.id
+        assert client.messages["/grasp/outcome"][0]["id"] == record.id
         await client.until(
             lambda c: any(e["id"] == "estimate" and e["spheres"] for m in c.messages["/scene"]
                           for e in m["entities"])

@@ -19,17 +19,17 @@ from typing import Any
 import aiohttp
 import numpy as np
 import pytest
+from conftest import until
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from overlap_support import Audit
-from test_reliability_support import (
+from reliability_support import (
     BackgroundDaemon,
     daemon,
     ready,
     record,
     rig_config,
     serve_api,
-    until,
 )
 
 from server.daemon.control import ControlService
@@ -39,7 +39,7 @@ TOKEN = "overlap-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 HOME_MM = (250.0, 0.0, 200.0)
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]  # slow: `make test-fast` leaves it out
 
 
 class Api:

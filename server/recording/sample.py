@@ -14,6 +14,7 @@ from typing import Any
 import cv2
 
 from server.daemon.supervisor import Supervisor
+from server.devices import names
 from server.devices.arm.base import ArmBase
 from server.devices.camera.base import CameraBase
 from server.devices.camera.frame import Frame
@@ -79,9 +80,9 @@ def device_states(supervisor: Supervisor, now: float) -> list[DeviceStateMessage
 def rig_messages(supervisor: Supervisor, grasp: GraspTrack, now: float) -> list[Published]:
     """The frames (one ``/tf`` message each) and the scene, as they are now."""
     stamp = Time.from_ns(int(now * 1e9))
-    arm = supervisor.devices.get("arm")
+    arm = supervisor.find(names.ARM, ArmBase)
     arm_mm = None
-    if isinstance(arm, ArmBase):
+    if arm is not None:
         pose = arm.pose()
         xyz = (pose.get("x_mm"), pose.get("y_mm"), pose.get("z_mm"))
         arm_mm = None if any(v is None for v in xyz) else [float(v) for v in xyz if v is not None]
@@ -97,8 +98,8 @@ def new_frames(supervisor: Supervisor, last_seq: dict[str, int]) -> list[tuple[s
     """Each camera's latest frame if it is newer than the one in ``last_seq`` (updated)."""
     out = []
     for side in SIDES:
-        cam = supervisor.devices.get(f"camera_{side}")
-        frame = cam.latest() if isinstance(cam, CameraBase) else None
+        cam = supervisor.find(names.camera(side), CameraBase)
+        frame = cam.latest() if cam is not None else None
         if frame is None or last_seq.get(side) == frame.seq:
             continue
         last_seq[side] = frame.seq
