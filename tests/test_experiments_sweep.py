@@ -17,8 +17,7 @@ from typing import Any
 import pytest
 
 from server.cli import main
-from server.daemon.config import load_dataclass
-from server.experiments.scenario import Scenario
+from server.experiments.scenario import load_scenario
 from server.experiments.sweep import scenario_digest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -149,7 +148,7 @@ def test_a_sweep_killed_half_way_resumes_from_its_partial_json(tmp_path: Path, c
     for t in kept:
         assert by_key[(t["seed"], t["method"])] == t
     # Under another scenario the same seeds are other trials: none of these would be kept.
-    changed = load_dataclass(Scenario, _toml(tmp_path, "[protocol]\nd_x_mm = 35.0\n"))
+    changed = load_scenario(_toml(tmp_path, "[protocol]\nd_x_mm = 35.0\n"))
     assert scenario_digest(changed) != doc["meta"]["scenario_digest"]
 
 
