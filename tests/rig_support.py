@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 from collections.abc import AsyncIterator
 
+from conftest import wait_ready
+
+from server.composition import rig_factory
 from server.daemon.config import DaemonConfig
 from server.daemon.control import ControlService
 from server.daemon.supervisor import Supervisor
@@ -18,20 +20,12 @@ def fast_config() -> DaemonConfig:
     return cfg
 
 
-async def wait_ready(sup: Supervisor, timeout: float = 30.0) -> None:
-    for _ in range(int(timeout / 0.02)):
-        if sup.snapshot()["ready"]:
-            return
-        await asyncio.sleep(0.02)
-    raise AssertionError(f"rig not ready: {sup.snapshot()['devices']}")
-
-
 @contextlib.asynccontextmanager
 async def embedded_daemon(
     cfg: DaemonConfig | None = None,
 ) -> AsyncIterator[tuple[Supervisor, ControlService]]:
     """Supervisor and ControlService on the embedded rig, every device ready; closed after."""
-    sup = Supervisor(cfg or fast_config())
+    sup = Supervisor(cfg or fast_config(), build=rig_factory())
     ctl = ControlService(sup)
     ctl.install()
     await sup.start()

@@ -11,9 +11,11 @@ import struct
 import time
 from typing import Any
 
-import test_api_support
+import api_support
+import pytest
 from aiohttp import WSMsgType
-from test_api_support import AUTH, reply_to, until
+from api_support import AUTH, reply_to
+from conftest import until
 
 from server.api import telemetry
 from server.api.context import API_STATE
@@ -21,10 +23,12 @@ from server.api.errors import dumps
 from server.api.messages import StateUpdate
 from server.api.telemetry import _StateUpdateText, merge_patch, pick
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
+
 # The shared fixtures, bound under names that no test argument shadows.
-api_fixture = test_api_support.api_fixture
-make_client_fixture = test_api_support.make_client_fixture
-rig_fixture = test_api_support.rig_fixture
+api_fixture = api_support.api_fixture
+make_client_fixture = api_support.make_client_fixture
+rig_fixture = api_support.rig_fixture
 
 
 async def subscribe(ws: Any, id_: int = 1, **params: Any) -> dict[str, Any]:

@@ -9,9 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import pytest_asyncio
+from conftest import until as wait_for
 
-from server.devices.arm.config import ArmConfig
-from server.devices.arm.driver import MovemasterArm
+from server.devices.arm.movemaster.config import ArmConfig
+from server.devices.arm.movemaster.driver import MovemasterArm
 from server.devices.errors import (
     DeviceError,
     DeviceReportedError,
@@ -25,17 +26,10 @@ from server.sim.arm import GripperPose
 from server.sim.clock import SimClock
 from server.sim.emulators.movemaster import MovemasterEmulator
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
+
 Rig = tuple[MovemasterEmulator, MovemasterArm]
 MakeRig = Callable[..., Awaitable[Rig]]
-
-
-async def wait_for(predicate: Callable[[], bool], timeout: float = 5.0) -> None:
-    loop = asyncio.get_running_loop()
-    deadline = loop.time() + timeout
-    while not predicate():
-        if loop.time() > deadline:
-            raise AssertionError("condition not met in time")
-        await asyncio.sleep(0.01)
 
 
 @pytest_asyncio.fixture
@@ -53,7 +47,7 @@ async def make(tmp_path: Path) -> AsyncIterator[MakeRig]:
             "poll_interval_s": 0.05,
         }
         settings.update(config)
-        arm = MovemasterArm(ArmConfig("arm", SerialConfig(port=path), **settings), bus)  # type: ignore[arg-type]
+        arm = MovemasterArm("arm", ArmConfig(serial=SerialConfig(port=path), **settings), bus)  # type: ignore[arg-type]
         made.append((emu, arm))
         await arm.start()
         await wait_for(lambda: arm.state in (DeviceState.READY, DeviceState.FAULTED))

@@ -11,26 +11,18 @@ from typing import Any
 
 import pytest
 import pytest_asyncio
+from conftest import until as wait_for
 
 from server.devices.errors import DeviceError, LimitError, NotReady
 from server.devices.events import DeviceState, EventBus, StateEvent
 from server.devices.serial_line import SerialConfig
-from server.devices.stand.config import StandConfig
-from server.devices.stand.driver import IselStand
+from server.devices.stand.isel.config import StandConfig
+from server.devices.stand.isel.driver import IselStand
 from server.sim.clock import SimClock
 from server.sim.emulators.isel import IselEmulator
 
 Rig = tuple[IselEmulator, IselStand]
 MakeRig = Callable[..., Awaitable[Rig]]
-
-
-async def wait_for(predicate: Callable[[], bool], timeout: float = 5.0) -> None:
-    loop = asyncio.get_running_loop()
-    deadline = loop.time() + timeout
-    while not predicate():
-        if loop.time() > deadline:
-            raise AssertionError("condition not met in time")
-        await asyncio.sleep(0.01)
 
 
 @pytest_asyncio.fixture
@@ -51,7 +43,7 @@ async def make(tmp_path: Path) -> AsyncIterator[MakeRig]:
             "poll_interval_s": 0.05,
         }
         settings.update(config)
-        stand = IselStand(StandConfig("stand", SerialConfig(port=path), **settings), bus)
+        stand = IselStand("stand", StandConfig(serial=SerialConfig(port=path), **settings), bus)
         made.append((emu, stand))
         await stand.start()
         await wait_for(lambda: stand.state in (DeviceState.READY, DeviceState.FAULTED))
@@ -136,7 +128,7 @@ async def test_motion_refused_until_homed(tmp_path: Path) -> None:
     emu = IselEmulator(SimClock(0))
     emu.faults.set("no_answer")
     path = await emu.start(tmp_path / "stand")
-    stand = IselStand(StandConfig("stand", SerialConfig(port=path), timeout_s=0.2))
+    stand = IselStand("stand", StandConfig(serial=SerialConfig(port=path), timeout_s=0.2))
     try:
         with pytest.raises(NotReady):
             await stand.move_to(left_mm=10.0)  # not even connected yet

@@ -21,9 +21,9 @@ from server.devices.errors import (
     ProtocolError,
 )
 from server.devices.events import DeviceState
-from server.devices.ptu.config import PtuConfig
-from server.devices.ptu.driver import PanTiltUnit
-from server.devices.ptu.replies import Reply, classify
+from server.devices.ptu.dperception.config import PtuConfig
+from server.devices.ptu.dperception.driver import PanTiltUnit
+from server.devices.ptu.dperception.replies import Reply, classify
 from server.devices.serial_line import SerialConfig
 from server.sim.emulators.ptu import PtuEmulator
 
@@ -54,7 +54,7 @@ async def make(tmp_path: Path) -> AsyncIterator[MakeRig]:
                 await raw.read_for(0.05)
                 await raw.close()
             options: dict[str, Any] = {"timeout_s": 0.3, "poll_interval_s": 0.05, **cfg}
-            ptu = PanTiltUnit(PtuConfig("ptu_test", SerialConfig(emu.path), **options))
+            ptu = PanTiltUnit("ptu_test", PtuConfig(serial=SerialConfig(emu.path), **options))
             await ptu.start()
             stack.push_async_callback(ptu.close)
             await wait_until(lambda: ptu.state == DeviceState.READY)

@@ -91,7 +91,7 @@ async def test_a_grasp_file_reads_back_with_its_channels_and_counts(daemon, tmp_
     assert reps[0]["arm_mm"] == first["arm_mm"] and reps[0]["command_mm"] == first["command_mm"]
     assert np.allclose(reps[0]["object_mm"], np.add(first["arm_mm"], first["estimate_mm"]))
     [outcome] = [m for t, m in messages if t == "/grasp/outcome"]
-    assert outcome["grasp_id"] == record.id and outcome["outcome"] == record.outcome
+    assert outcome["id"] == record.id and outcome["outcome"] == record.outcome
     # Every device's state as the file opened, then the changes the grasp made (arm moves).
     states = [m for t, m in messages if t == "/devices/state"]
     assert {s["device"] for s in states if s["initial"]} == set(sup.devices)
@@ -175,7 +175,7 @@ def _fake_grasp(control: FakeControl, grasp_id: str, repetitions: int) -> None:
         control.emit("grasp_repetition", {"id": grasp_id, **rep})
     control.emit("grasp_ballistic", {"size_mm": 15.0, "opening_mm": 22.0})
     outcome = {"id": grasp_id, "outcome": "succeeded", "reason": "held", "started": time.time()}
-    control.emit("grasp_outcome", {**outcome, "ended": time.time(), "repetitions": reps})
+    control.emit("grasp_outcome", {**outcome, "ended": time.time(), "repetitions": len(reps)})
 
 
 async def test_one_file_per_grasp(tmp_path: Path) -> None:

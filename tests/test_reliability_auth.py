@@ -14,12 +14,14 @@ from typing import Any
 
 import pytest
 from aiohttp import WSServerHandshakeError
-from test_reliability_support import MOVERS, daemon, record
+from reliability_support import MOVERS, daemon, record
 
 from server.api.app import make_app, registry
 from server.api.openapi import document
 from server.api.settings import ApiSettings
 from server.devices.events import DeviceState
+
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
 
 TOKEN = "reliability-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}

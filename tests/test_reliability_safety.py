@@ -21,9 +21,10 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import until
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_reliability_support import (
+from reliability_support import (
     MOVERS,
     BackgroundDaemon,
     TxRecorder,
@@ -35,11 +36,11 @@ from test_reliability_support import (
     record,
     rig_config,
     serve_api,
-    until,
 )
 
 from server.api.app import make_app
 from server.api.settings import ApiSettings
+from server.composition import rig_factory
 from server.control import loops
 from server.control.grasp import GraspParams, Outcome, approach_step, ballistic_plan
 from server.control.loops import GraspError, GraspLoop
@@ -48,6 +49,8 @@ from server.devices.arm.kinematics import ArmGeometry, Workspace, ik, in_workspa
 from server.devices.errors import DeviceReportedError, NotReady
 from server.devices.events import DeviceState
 from server.sim.rig import SimRig
+
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
 
 TOKEN = "reliability-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -348,9 +351,9 @@ async def test_no_motion_before_homing_is_done(aiohttp_client) -> None:
     cfg = rig_config(1.0)
     cfg.control.vergence_at_start = True  # it tries to move the heads all along
     for side in ("ptu_left", "ptu_right"):
-        setattr(cfg.devices, side, _replace(getattr(cfg.devices, side), reset_on_home=True))
+        cfg.devices[side] = _replace(cfg.devices[side], reset_on_home=True)
     rig = SimRig(seed=0, time_scale=1.0, stand_axes_mm=(100.0, 100.0, 300.0))
-    sup = Supervisor(cfg, rig=rig)
+    sup = Supervisor(cfg, build=rig_factory(rig))
     from server.daemon.control import ControlService
 
     ctl = ControlService(sup)

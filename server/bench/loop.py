@@ -78,7 +78,7 @@ def estimate_step(scene: Scene, calls: int) -> dict[str, Any]:
         call()  # warm-up (and the adaptive estimator's first look)
         gc.collect()
         out[method] = summary(time_calls(call, calls), "us")
-        delta = est.estimate(*a).delta
+        delta = est.estimate(*a).displacement
     xyz = a[1]
     gc.collect()
     out["approach_step"] = summary(
@@ -91,6 +91,7 @@ def estimate_step(scene: Scene, calls: int) -> dict[str, Any]:
 
 
 async def _grasp(seed: int, time_scale: float, timeout_s: float) -> dict[str, Any]:
+    from server.composition import rig_factory
     from server.daemon.config import DaemonConfig
     from server.daemon.control import ControlService
     from server.daemon.supervisor import Supervisor
@@ -98,7 +99,7 @@ async def _grasp(seed: int, time_scale: float, timeout_s: float) -> dict[str, An
     cfg = DaemonConfig()
     cfg.rig.seed = seed
     cfg.rig.time_scale = time_scale
-    sup = Supervisor(cfg)
+    sup = Supervisor(cfg, build=rig_factory())
     ctl = ControlService(sup)
     ctl.install()
     t0 = time.monotonic()

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import math
 import time
 import uuid
 from collections.abc import Callable
@@ -19,6 +18,14 @@ from typing import Any
 
 import numpy as np
 
+from server.control.events import (
+    GraspBallistic,
+    GraspEvent,
+    GraspOutcome,
+    GraspPhase,
+    GraspProbe,
+    GraspRepetition,
+)
 from server.control.grasp import (
     GraspParams,
     Outcome,
@@ -219,6 +226,18 @@ class GraspRecord:
             "final_error_mm": self.final_error_mm,
         }
 
+    def outcome_event(self) -> GraspOutcome:
+        return GraspOutcome(
+            self.id,
+            time.time(),
+            outcome=None if self.outcome is None else str(self.outcome),
+            reason=self.reason,
+            repetitions=len(self.repetitions),
+            final_error_mm=self.final_error_mm,
+            started=self.started,
+            ended=self.ended,
+        )
+
 
 Listener = Callable[[str, dict[str, Any]], None]
 
@@ -272,9 +291,9 @@ class GraspLoop:
         """Set when a cancel begins: a command dropped at its gate from then on is the
         cancel's doing, not a fault."""
 
-    def _emit(self, kind: str, data: dict[str, Any]) -> None:
+    def _emit(self, event: GraspEvent) -> None:
         if self.listener is not None:
-            self.listener(kind, data)
+            self.listener(event.KIND, event.data())
 
     def _arm_xyz(self) -> np.ndarray:
         pose = self.rig.arm.pose()
@@ -283,14 +302,17 @@ class GraspLoop:
         return np.array([pose["x_mm"], pose["y_mm"], pose["z_mm"]], float)
 
     def _observation(self, feats: dict[str, ImageFeatures]) -> StereoObservation:
-        xyz = self._arm_xyz()
+        self._arm_xyz()  # raises if the arm has reported no pose
+        yaw = self.rig.arm.gripper_yaw_rad()
+        if yaw is None:
+            raise GraspError(Outcome.FAULTED, "the arm has reported no gripper heading")
         jaw = self.rig.arm.jaw_mm
         return StereoObservation(
             feats["left"],
             feats["right"],
             self.rig.ptus["left"].angles(),
             self.rig.ptus["right"].angles(),
-            math.atan2(xyz[1], xyz[0]),
+            yaw,
             self.params.jaw_open_mm if jaw is None else jaw,
         )
 
@@ -314,7 +336,7 @@ class GraspLoop:
             self.vergence.release()
             record.state = record.phase = "done"
             record.ended = time.time()
-            self._emit("grasp_outcome", record.as_dict())
+            self._emit(record.outcome_event())
             err = record.final_error_mm
             log.info(
                 "grasp=%s method=%s outcome=%s repetitions=%d took_s=%.1f final_error_mm=%s "
@@ -327,7 +349,7 @@ class GraspLoop:
 
     def _phase(self, record: GraspRecord, phase: str) -> None:
         record.phase = phase
-        self._emit("grasp_phase", {"id": record.id, "phase": phase})
+        self._emit(GraspPhase(record.id, time.time(), phase))
 
     def _cancelled(self) -> tuple[Outcome, str]:
         if self.fault_reason is not None:
@@ -372,14 +394,11 @@ class GraspLoop:
         last = self.memory.last_seen_mm
         if last is not None:  # it was seen there, and is not now: the view has changed
             self.memory.forget()
-        for r in (230.0, 270.0, 200.0, 310.0):
-            for yaw_deg in (0.0, 12.0, -12.0, 24.0, -24.0):
-                for z in (110.0, 70.0):
-                    y = math.radians(yaw_deg)
-                    await self._move_to(np.array([r * math.cos(y), r * math.sin(y), z]))
-                    feats = await look(self.rig, time.monotonic(), self.features)
-                    if self._seen(feats):
-                        return feats
+        for xyz in self.rig.arm.search_poses():
+            await self._move_to(np.array(xyz))
+            feats = await look(self.rig, time.monotonic(), self.features)
+            if self._seen(feats):
+                return feats
         raise GraspError(Outcome.LOST_TARGET, "the gripper was not found in both images")
 
     async def _run(self, record: GraspRecord) -> None:
@@ -414,7 +433,7 @@ class GraspLoop:
                     {"repetition": rep, "time": time.time(), "arm_mm": xyz.tolist(),
                      "probe_mm": est.probe.tolist(), "reached": False}
                 )  # fmt: skip
-                self._emit("grasp_probe", {"id": record.id, **record.repetitions[-1]})
+                self._emit(GraspProbe(record.id, **record.repetitions[-1]))
                 await self._move_by(est.probe)
                 feats = await look(self.rig, time.monotonic(), self.features)
                 continue
@@ -431,7 +450,7 @@ class GraspLoop:
                 "compute_ms": (time.monotonic() - t0) * 1000,
             }
             record.repetitions.append(entry)
-            self._emit("grasp_repetition", {"id": record.id, **entry})
+            self._emit(GraspRepetition(record.id, **entry))
             if step.reached:
                 self._phase(record, "grasping")
                 await self._ballistic(xyz, est.delta, feats)
@@ -467,7 +486,7 @@ class GraspLoop:
         jaw = self.rig.arm.jaw_mm or p.jaw_open_mm
         size = self._object_size_mm(feats, jaw)
         plan = ballistic_plan(xyz, delta, size, p)
-        self._emit("grasp_ballistic", {"size_mm": size, "opening_mm": plan.opening_mm})
+        self._emit(GraspBallistic(None, time.time(), size, plan.opening_mm))
         obs = self._observation(feats)
         _, jac = lsq_displacement(
             obs.view("left"), obs.view("right"), p.stripe_length_mm,

@@ -28,8 +28,10 @@ import viser
 
 from server.daemon.control import ControlService
 from server.daemon.supervisor import Supervisor
+from server.devices import names
 from server.devices.arm.base import ArmBase
 from server.devices.camera.base import CameraBase
+from server.devices.camera.frame import CCIR_SIZE
 from server.viz.layers import controller_layer, static_layer, truth_layer
 from server.viz.nodes import Node
 from server.viz.views import (
@@ -46,7 +48,7 @@ from server.viz.writer import SceneWriter
 
 log = logging.getLogger("graspd.viz")
 
-DEFAULT_IMAGE_SIZE = (768, 576)
+DEFAULT_IMAGE_SIZE = CCIR_SIZE
 """CCIR frames, until a camera has delivered one."""
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 LEGEND = """\
@@ -222,8 +224,8 @@ class VizService:
         return nodes
 
     def _arm(self) -> ArmView | None:
-        arm = self.supervisor.devices.get("arm")
-        return arm_view(arm.pose()) if isinstance(arm, ArmBase) else None
+        arm = self.supervisor.find(names.ARM, ArmBase)
+        return arm_view(arm.pose()) if arm is not None else None
 
     def _truth(self) -> TruthView | None:
         rig = self.supervisor.rig
@@ -232,8 +234,8 @@ class VizService:
         return truth_view(rig.truth(), self._image_size(), tuple(self._truth_path))
 
     def _image_size(self) -> tuple[int, int]:
-        cam = self.supervisor.devices.get("camera_left")
-        frame = cam.latest() if isinstance(cam, CameraBase) else None
+        cam = self.supervisor.find(names.camera("left"), CameraBase)
+        frame = cam.latest() if cam is not None else None
         return DEFAULT_IMAGE_SIZE if frame is None else (frame.width, frame.height)
 
 

@@ -12,7 +12,7 @@
 
       GRASPD_RELIABILITY_JSON=/tmp/rel.json .venv/bin/pytest tests/test_reliability_*.py \
           tests/test_fuzz_*.py tests/test_load.py
-      .venv/bin/python tests/test_reliability_support.py /tmp/rel.json
+      .venv/bin/python tests/reliability_support.py /tmp/rel.json
 """
 
 from __future__ import annotations
@@ -28,10 +28,11 @@ import re
 import sys
 import threading
 import time
-from collections.abc import AsyncIterator, Callable, Coroutine, Iterable
+from collections.abc import AsyncIterator, Coroutine, Iterable
 from pathlib import Path
 from typing import Any, TypeVar
 
+from conftest import wait_ready
 from rig_support import embedded_daemon
 
 from server.daemon.config import DaemonConfig
@@ -55,28 +56,17 @@ def rig_config(
     cfg = DaemonConfig()
     cfg.rig.time_scale = time_scale
     d = cfg.devices
-    d.ptu_left = dataclasses.replace(d.ptu_left, timeout_s=timeout_s)
-    d.ptu_right = dataclasses.replace(d.ptu_right, timeout_s=timeout_s)
-    d.stand = dataclasses.replace(d.stand, timeout_s=timeout_s)
-    d.arm = dataclasses.replace(d.arm, timeout_s=timeout_s, move_timeout_s=arm_move_timeout_s)
+    for name in d:
+        d[name] = dataclasses.replace(d[name], timeout_s=timeout_s)
+    d["arm"] = dataclasses.replace(d["arm"], move_timeout_s=arm_move_timeout_s)
     c = cfg.cameras
     c.left = dataclasses.replace(c.left, frame_timeout_s=timeout_s)
     c.right = dataclasses.replace(c.right, frame_timeout_s=timeout_s)
     return cfg
 
 
-async def until(cond: Callable[[], bool], timeout: float = 10.0, what: str = "condition") -> float:
-    """Wait for ``cond``; returns the seconds it took."""
-    start = time.monotonic()
-    while not cond():
-        if time.monotonic() - start > timeout:
-            raise AssertionError(f"{what} not met within {timeout} s")
-        await asyncio.sleep(0.01)
-    return time.monotonic() - start
-
-
 async def ready(sup: Supervisor, timeout: float = 30.0) -> float:
-    return await until(lambda: sup.snapshot()["ready"], timeout, "rig ready")
+    return await wait_ready(sup, timeout)
 
 
 @contextlib.asynccontextmanager

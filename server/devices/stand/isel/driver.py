@@ -37,7 +37,7 @@ from server.devices.errors import DeviceReportedError, LimitError, ProtocolError
 from server.devices.events import EventBus
 from server.devices.serial_line import Reader, SerialLine, read_exactly
 from server.devices.stand.base import AXIS_NAMES, StandBase
-from server.devices.stand.config import StandConfig
+from server.devices.stand.isel.config import StandConfig
 
 log = logging.getLogger("graspd.devices")
 
@@ -94,8 +94,8 @@ def _from_24bit(digits: bytes) -> int:
 
 
 class IselStand(StandBase):
-    def __init__(self, config: StandConfig, bus: EventBus | None = None) -> None:
-        super().__init__(config.name, bus, config.poll_interval_s)
+    def __init__(self, name: str, config: StandConfig, bus: EventBus | None = None) -> None:
+        super().__init__(name, bus, config.poll_interval_s)
         self.config = config
         self.line = SerialLine(config.serial)
         self._steps: list[int] | None = None

@@ -33,8 +33,8 @@ from server.devices.errors import (
 )
 from server.devices.events import EventBus
 from server.devices.ptu.base import PanTiltBase
-from server.devices.ptu.config import PtuConfig
-from server.devices.ptu.replies import Reply, reply_reader
+from server.devices.ptu.dperception.config import PtuConfig
+from server.devices.ptu.dperception.replies import Reply, reply_reader
 from server.devices.serial_line import SerialLine
 
 log = logging.getLogger("graspd.devices.ptu")
@@ -57,8 +57,8 @@ class UnitFacts:
 
 
 class PanTiltUnit(PanTiltBase):
-    def __init__(self, config: PtuConfig, bus: EventBus | None = None) -> None:
-        super().__init__(config.name, bus, config.poll_interval_s)
+    def __init__(self, name: str, config: PtuConfig, bus: EventBus | None = None) -> None:
+        super().__init__(name, bus, config.poll_interval_s)
         self.config = config
         self.line = SerialLine(config.serial)
         self.facts: UnitFacts | None = None
