@@ -62,7 +62,7 @@ class StateUpdate(Message):
 
 
 @dataclass(frozen=True)
-class DeviceState(Message):
+class DeviceStateChange(Message):
     METHOD = "notify_device_state"
     TOPIC = "events"
 

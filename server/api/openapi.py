@@ -6,7 +6,7 @@ from typing import Any
 
 from server.api.messages import (
     GRASP_MESSAGES,
-    DeviceState,
+    DeviceStateChange,
     Fault,
     Message,
     Snapshot,
@@ -157,7 +157,7 @@ def operation(e: Endpoint) -> dict[str, Any]:
 
 def _websocket(registry: Registry) -> dict[str, Any]:
     methods = ", ".join(sorted(e.method for e in registry))
-    messages: list[type[Message]] = [Snapshot, StateUpdate, DeviceState, Fault]
+    messages: list[type[Message]] = [Snapshot, StateUpdate, DeviceStateChange, Fault]
     messages += GRASP_MESSAGES.values()
     notes = ", ".join(m.METHOD for m in messages)
     return {

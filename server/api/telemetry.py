@@ -25,7 +25,7 @@ from aiohttp import WSCloseCode
 from server.api.errors import dumps, finite, invalid
 from server.api.messages import (
     GRASP_MESSAGES,
-    DeviceState,
+    DeviceStateChange,
     Fault,
     Message,
     Snapshot,
@@ -199,7 +199,7 @@ class Telemetry:
 
     def _on_device_event(self, event: StateEvent) -> None:
         data = _event_dict(event)
-        self._fan_out(DeviceState.from_data(data))
+        self._fan_out(DeviceStateChange.from_data(data))
         if event.state.value == "faulted":
             self._fan_out(Fault(event.device, event.fault, event.time))
 

@@ -437,13 +437,13 @@ class GraspLoop:
                 await self._move_by(est.probe)
                 feats = await look(self.rig, time.monotonic(), self.features)
                 continue
-            step = approach_step(est.delta, xyz, p)
+            step = approach_step(est.displacement, xyz, p)
             record.final_error_mm = step.error.tolist()
             entry = {
                 "repetition": rep,
                 "time": time.time(),
                 "arm_mm": xyz.tolist(),
-                "estimate_mm": est.delta.tolist(),
+                "estimate_mm": est.displacement.tolist(),
                 "error_mm": step.error.tolist(),
                 "command_mm": step.command.tolist(),
                 "reached": step.reached,
@@ -453,7 +453,7 @@ class GraspLoop:
             self._emit(GraspRepetition(record.id, **entry))
             if step.reached:
                 self._phase(record, "grasping")
-                await self._ballistic(xyz, est.delta, feats)
+                await self._ballistic(xyz, est.displacement, feats)
                 return
             await self._move_by(step.command)
             t_stop = time.monotonic()
@@ -480,12 +480,12 @@ class GraspLoop:
         return float(np.median(sizes)) if sizes else None
 
     async def _ballistic(
-        self, xyz: np.ndarray, delta: np.ndarray, feats: dict[str, ImageFeatures]
+        self, xyz: np.ndarray, displacement: np.ndarray, feats: dict[str, ImageFeatures]
     ) -> None:
         p = self.params
         jaw = self.rig.arm.jaw_mm or p.jaw_open_mm
         size = self._object_size_mm(feats, jaw)
-        plan = ballistic_plan(xyz, delta, size, p)
+        plan = ballistic_plan(xyz, displacement, size, p)
         self._emit(GraspBallistic(None, time.time(), size, plan.opening_mm))
         obs = self._observation(feats)
         _, jac = lsq_displacement(

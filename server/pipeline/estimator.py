@@ -73,12 +73,6 @@ class Estimate:
     probe: np.ndarray | None = None
     """A move the method asks for before it can estimate (exploratory moves), mm."""
 
-    @property
-    def delta(self) -> np.ndarray:
-        """The old name of ``displacement``, kept while ``control/loops.py`` still reads it
-        (another change is rewriting that file); ``delta`` alone means δ elsewhere."""
-        return self.displacement
-
 
 class Estimator(Protocol):
     """What the grasp loop needs of an estimate: ours, the baselines and the oracle."""
