@@ -239,9 +239,7 @@ class FeetechBus:
             while len(got) < len(ids):
                 status = await read_status(reader)
                 if status.servo_id not in ids or status.servo_id in got:
-                    raise ProtocolError(
-                        f"sync read: unexpected reply from servo {status.servo_id}"
-                    )
+                    raise ProtocolError(f"sync read: unexpected reply from servo {status.servo_id}")
                 got[status.servo_id] = _expect(status, status.servo_id, r.size)
             return dict(got)
 
