@@ -39,7 +39,8 @@ async def running_bus(
     path: Path, time_scale: float = 0.0, ids: Iterable[int] = IDS
 ) -> AsyncIterator[FeetechBusEmulator]:
     ids = list(ids)
-    emu = FeetechBusEmulator(SimClock(time_scale), ids, positions={i: START.get(i, 2048) for i in ids})
+    positions = {i: START.get(i, 2048) for i in ids}
+    emu = FeetechBusEmulator(SimClock(time_scale), ids, positions=positions)
     await emu.start(path)
     try:
         yield emu

@@ -87,7 +87,7 @@ async def test_sync_write_then_sync_read(client: Client, emu: FeetechBusEmulator
 
 async def test_error_bits_are_reported(client: Client, emu: FeetechBusEmulator) -> None:
     emu.servo(5).alarm = 0x04  # overheat
-    with pytest.raises(BusFailure, match="(?i)overheat") as e:
+    with pytest.raises(BusFailure, match=r"(?i)overheat") as e:
         await client.read(5, scs.SMS_STS_PRESENT_TEMPERATURE, 1)
     assert e.value.kind == "servo_error"
 

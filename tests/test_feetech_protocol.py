@@ -45,22 +45,22 @@ class RecordingPort:
         self.written: list[bytes] = []
         self._rx = bytearray(rx)
 
-    def clearPort(self) -> None:  # noqa: N802 - the SDK's names
+    def clearPort(self) -> None:  # the SDK's names
         pass
 
-    def writePort(self, packet: list[int]) -> int:  # noqa: N802
+    def writePort(self, packet: list[int]) -> int:
         self.written.append(bytes(packet))
         return len(packet)
 
-    def readPort(self, length: int) -> bytes:  # noqa: N802
+    def readPort(self, length: int) -> bytes:
         out = bytes(self._rx[:length])
         del self._rx[:length]
         return out
 
-    def setPacketTimeout(self, *_: Any) -> None:  # noqa: N802
+    def setPacketTimeout(self, *_: Any) -> None:
         pass
 
-    def isPacketTimeout(self) -> bool:  # noqa: N802
+    def isPacketTimeout(self) -> bool:
         return True  # nothing more will come
 
 
