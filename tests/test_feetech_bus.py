@@ -8,6 +8,7 @@ from collections.abc import AsyncIterator
 from pathlib import Path
 
 import pytest
+from conftest import until
 from feetech_support import IDS, START, running_bus
 
 from server.devices.errors import (
@@ -39,9 +40,7 @@ async def bus(emu: FeetechBusEmulator) -> AsyncIterator[FeetechBus]:
 
 async def settle(emu: FeetechBusEmulator, seen: int) -> None:
     """Wait until the emulator has taken a packet beyond ``seen`` (writes with no reply)."""
-    async with asyncio.timeout(1.0):
-        while emu.packets_seen <= seen:
-            await asyncio.sleep(0.005)
+    await until(lambda: emu.packets_seen > seen, 1.0, "the emulator took the packet")
 
 
 def test_config_refuses_nonsense() -> None:

@@ -8,12 +8,12 @@ our driver raises as its own errors.
 
 from __future__ import annotations
 
-import asyncio
 from collections.abc import AsyncIterator
 from pathlib import Path
 
 import pytest
 import scservo_sdk as scs
+from conftest import until
 from feetech_support import IDS, START, BusClient, BusFailure, SdkClient, running_bus
 
 from server.sim.emulators.feetech import FeetechBusEmulator
@@ -78,9 +78,7 @@ async def test_sync_write_then_sync_read(client: Client, emu: FeetechBusEmulator
     seen = emu.packets_seen
     goals = {i: 2048 + 37 * i for i in IDS}
     await client.sync_write_goals(goals)  # returns at once: nothing answers a sync write
-    async with asyncio.timeout(1.0):
-        while emu.packets_seen == seen:
-            await asyncio.sleep(0.005)
+    await until(lambda: emu.packets_seen > seen, 1.0, "the emulator took the sync write")
     assert emu.packets_seen == seen + 1  # one broadcast packet for all ten
     assert await client.sync_read_positions(IDS) == goals
 
