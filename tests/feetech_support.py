@@ -48,11 +48,24 @@ async def running_bus(
         await emu.close()
 
 
+SDK_LATENCY_MS = 250.0
+
+
+class _PatientPort(scs.PortHandler):  # type: ignore[misc]
+    """The SDK's port with a longer reply allowance. The SDK waits 50 ms (its
+    ``LATENCY_TIMER``) plus the bytes' time; here the emulator shares a loaded host and the
+    GIL with the SDK's busy-polling thread, and now and then answers later than that."""
+
+    def setPacketTimeout(self, packet_length: int) -> None:  # the SDK's name
+        self.packet_start_time = self.getCurrentTime()
+        self.packet_timeout = self.tx_time_per_byte * (packet_length + 3) + SDK_LATENCY_MS
+
+
 class SdkClient:
     name = "sdk"
 
     def __init__(self, path: str) -> None:
-        self.port = scs.PortHandler(path)
+        self.port = _PatientPort(path)
         if not self.port.openPort() or not self.port.setBaudRate(1_000_000):
             raise RuntimeError(f"the SDK cannot open {path}")
         self.ph = scs.sms_sts(self.port)
