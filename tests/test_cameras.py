@@ -319,3 +319,31 @@ async def test_in_process_camera_on_the_sim_rig_sees_its_camera_faults():
             await until(lambda: cam.state == DeviceState.READY)
     finally:
         await cam.close()
+
+
+async def test_on_demand_a_frame_is_rendered_when_a_look_asks_and_only_then() -> None:
+    calls = 0
+    source = FakeSource()
+
+    def counted() -> np.ndarray | None:
+        nonlocal calls
+        calls += 1
+        return source()
+
+    cam = InProcessCamera("camera_left", config(on_demand=True), EventBus(), counted)
+    await cam.start()
+    try:
+        await until(lambda: cam.state == DeviceState.READY)
+        await asyncio.sleep(0.2)  # ten polls: none renders a frame, none finds silence a fault
+        assert calls == 1 and cam.fault is None  # the first frame, which proved the source
+        t = time.monotonic()
+        frames = [await cam.wait_frame(after=t, timeout=1.0) for _ in range(3)]
+        assert calls == 4
+        assert all(f.t_exposure > t for f in frames)
+        assert len({f.seq for f in frames}) == 3
+        source.mode = "black"
+        with pytest.raises(NotReady, match="black"):
+            await cam.wait_frame(after=time.monotonic(), timeout=1.0)
+        assert cam.state == DeviceState.FAULTED
+    finally:
+        await cam.close()

@@ -94,3 +94,44 @@ def test_summary_counts_outcomes() -> None:
     results = run_jobs([Job(spec, "lsq", None, sc.protocol)])
     (row,) = summarise(results)["rows"]
     assert row["n"] == 1 and sum(row["outcomes"].values()) == 1
+
+
+def test_a_trial_is_a_function_of_its_seed_even_on_a_busy_machine() -> None:
+    """The same trials twice, the second time with another process keeping a core busy:
+    the per-trial results are identical (the cameras render when the loop looks)."""
+    import asyncio
+    import multiprocessing
+    import time as _time
+
+    from server.experiments.scenario import ProtocolConfig, Scenario, trials
+    from server.experiments.trial import run_trial
+
+    specs = trials(Scenario(), 2, seed=11)
+
+    def results() -> list[dict]:
+        out = []
+        for spec in specs:
+            r = asyncio.run(run_trial(spec, "lsq", ProtocolConfig())).as_dict()
+            r.pop("wall_s")
+            out.append(r)
+        return out
+
+    quiet = results()
+    burner = multiprocessing.get_context("spawn").Process(target=_burn, args=(30.0,))
+    burner.start()
+    try:
+        _time.sleep(0.5)
+        busy = results()
+    finally:
+        burner.terminate()
+        burner.join(5)
+    assert all(r["outcome"] != "error" for r in quiet), quiet
+    assert busy == quiet
+
+
+def _burn(seconds: float) -> None:
+    import time as _time
+
+    end = _time.monotonic() + seconds
+    while _time.monotonic() < end:
+        pass

@@ -141,6 +141,9 @@ async def _run_trial(
     rig = make_rig(spec)
     cfg = DaemonConfig()
     cfg.rig.time_scale = 0.0
+    # Frames when the loop looks, not at 25 per wall second: a trial, its frames' noise
+    # included, is then a function of its seed (CameraConfig.on_demand).
+    cfg.cameras.left.on_demand = cfg.cameras.right.on_demand = True
     ours = method in ("lsq", "adaptive", "oracle")
     k_x, k_y, k_z = protocol.gains_ours if ours else protocol.gains
     cfg.control = ControlConfig(

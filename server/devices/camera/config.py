@@ -21,6 +21,11 @@ class CameraConfig:
     """A frame whose mean grey level is below this is a 'black frame' fault."""
     poll_interval_s: float = 0.2
     """How often the health of the frame stream is checked."""
+    on_demand: bool = False
+    """In-process sources only (the embedded simulated rig): render a frame when a look asks
+    for one instead of at ``fps``. The experiments run so at device time 0, where how many
+    frames a free-running camera renders between two looks depends on wall time, and with
+    it the frames' noise: on demand, a trial is a function of its seed."""
 
     def __post_init__(self) -> None:
         positive = (self.fps, self.frame_timeout_s, self.poll_interval_s)

@@ -1,4 +1,9 @@
-"""A camera fed by a function in this process: the embedded simulated rig's renderer."""
+"""A camera fed by a function in this process: the embedded simulated rig's renderer.
+
+Free-running, a thread renders at the configured rate. On demand (``on_demand``), a frame
+is rendered when a look asks for one (``wait_frame``), and only then: the frames a trial's
+looks get are then the same from run to run, whatever the machine's load.
+"""
 
 from __future__ import annotations
 
@@ -13,6 +18,8 @@ import numpy as np
 
 from server.devices.camera.base import CameraBase, FrameCheck, Grab, as_grey
 from server.devices.camera.config import CameraConfig
+from server.devices.camera.frame import Frame
+from server.devices.errors import DeviceTimeout, NotReady
 from server.devices.events import EventBus
 
 log = logging.getLogger("graspd.devices")
@@ -29,11 +36,17 @@ class InProcessCamera(CameraBase):
         self._source = source
         self._producer: asyncio.Task[None] | None = None
         self._executor: ThreadPoolExecutor | None = None
+        self._check = FrameCheck()
+        self._demand = asyncio.Lock()  # on demand: one render at a time
 
     async def _start_source(self, session: int) -> None:
         # A thread of its own: rendering must neither block the loop nor wait behind other
         # work in the default executor.
         self._executor = ThreadPoolExecutor(1, thread_name_prefix=f"camera-{self.name}")
+        self._check = FrameCheck()
+        if self.config.on_demand:
+            await self._render(session)  # the first frame proves the source
+            return
         self._producer = asyncio.create_task(
             self._produce(session, self._executor), name=f"camera-{self.name}-grab"
         )
@@ -74,6 +87,40 @@ class InProcessCamera(CameraBase):
             if delay < -period:
                 next_t = time.monotonic()  # fell behind: carry on at the rate, not in a burst
             await asyncio.sleep(max(0.0, delay))
+
+    async def _render(self, session: int) -> Frame | None:
+        """On demand: one frame now (None: the source gave none)."""
+        executor = self._executor
+        if executor is None:
+            return None
+        async with self._demand:
+            t = time.monotonic()
+            grab = await asyncio.get_running_loop().run_in_executor(
+                executor, self._grab, self._check
+            )
+            if grab is None:
+                return None
+            self._push(session, grab, t)
+            return self._recent[-1] if self._recent else None
+
+    async def wait_frame(self, after: float, timeout: float) -> Frame:
+        if not self.config.on_demand:
+            return await super().wait_frame(after, timeout)
+        if self.fault is not None:
+            raise NotReady(f"{self.name} is faulted: {self.fault} (reset it first)")
+        frame = await self._render(self._session)
+        if self.fault is not None:  # the frame itself was black or frozen
+            raise NotReady(f"{self.name} is faulted: {self.fault} (reset it first)")
+        if frame is None or frame.t_exposure <= after:
+            raise DeviceTimeout(f"{self.name}: the source gave no frame")
+        return frame
+
+    async def _poll(self) -> bool:
+        if self.config.on_demand:
+            # Frames come only when looked for: silence is no fault here, and a frame
+            # rendered just to check would shift the noise of the next look's.
+            self._last_arrival = time.monotonic()
+        return await super()._poll()
 
     def _grab(self, check: FrameCheck) -> Grab | None:
         raw = self._source()
