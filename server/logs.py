@@ -15,7 +15,24 @@ from typing import Any, TextIO
 
 LEVELS = ("debug", "info", "warning", "error")
 
-_KV_TEMPLATE = re.compile(r"(\w+=%[-#0-9.]*[sdifr]\s*)+")
+# key=%s fields, and key=literal ones beside them ("event=emergency_stop reason=%s").
+_KV_TEMPLATE = re.compile(r"(\w+=(%[-#0-9.]*[sdifr]|[^\s%]+)\s*)+")
+# Control characters (C0 but tab, DEL, C1) and Unicode line breaks: in a value they would
+# forge a line of their own, or rewrite the terminal's.
+_CONTROL = re.compile("[\x00-\x08\x0a-\x1f\x7f-\x9f\u2028\u2029]")
+_NAMED = {"\n": "\\n", "\r": "\\r"}
+
+
+def _escaped(m: re.Match[str]) -> str:
+    c = m.group()
+    return _NAMED.get(c) or (f"\\x{ord(c):02x}" if ord(c) < 0x100 else f"\\u{ord(c):04x}")
+
+
+def escape_control(text: str) -> str:
+    """``text`` on one line: CR, LF and the other control characters as escapes."""
+    return _CONTROL.sub(_escaped, text)
+
+
 _KV_MESSAGE = re.compile(r"\w+=\S")
 _BARE = re.compile(r"[^\s\"'=]+")
 
@@ -25,7 +42,7 @@ def quote(value: Any) -> str:
     text = str(value)
     if text and _BARE.fullmatch(text):
         return text
-    escaped = text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+    escaped = escape_control(text.replace("\\", "\\\\").replace('"', '\\"'))
     return f'"{escaped}"'
 
 
@@ -39,7 +56,9 @@ class KeyValueFormatter(logging.Formatter):
         ts = time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(record.created))
         head = f"ts={ts}.{int(record.msecs):03d}Z level={record.levelname.lower()}"
         head += f" logger={record.name}"
-        line = f"{head} {self._message(record)}"
+        # Escaped once more as a whole: a message that is not a key=value template may hold
+        # client text too, and only the traceback below may span lines.
+        line = f"{head} {escape_control(self._message(record))}"
         if record.exc_info:
             # A traceback stays readable on the lines that follow, indented.
             trace = self.formatException(record.exc_info)
