@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any, Literal
 from aiohttp import web
 
 from server.api.errors import not_found
+from server.api.redact import redact
 from server.devices.errors import NotReady
 
 if TYPE_CHECKING:
@@ -55,7 +56,9 @@ class ApiState:
     streams: CameraStreams
 
     def state(self) -> dict[str, Any]:
-        return rig_state(self.supervisor, self.control, self.operator)
+        """The state as clients see it: URL credentials and secrets redacted."""
+        state: dict[str, Any] = redact(rig_state(self.supervisor, self.control, self.operator))
+        return state
 
     def rig(self) -> SimRig:
         """The embedded simulated rig; 404 ``not_simulated`` on real hardware."""

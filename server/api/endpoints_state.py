@@ -3,30 +3,17 @@
 from __future__ import annotations
 
 import dataclasses
-import re
 from typing import Any
 
 from server.api.context import Context
+from server.api.redact import REDACTED, redact
 from server.api.registry import Endpoint, number
 
-REDACTED = "<redacted>"
-SECRET = re.compile(r"token|password|secret|key", re.IGNORECASE)
-
-
-def redact(value: Any) -> Any:
-    """``value`` with every secret-looking key's value hidden (when it has one)."""
-    if isinstance(value, dict):
-        return {
-            k: (REDACTED if SECRET.search(str(k)) and v is not None else redact(v))
-            for k, v in value.items()
-        }
-    if isinstance(value, list):
-        return [redact(v) for v in value]
-    return value
+__all__ = ["ENDPOINTS", "REDACTED", "redact"]
 
 
 async def get_state(ctx: Context, params: dict[str, Any]) -> Any:
-    return ctx.api.state()
+    return ctx.api.state()  # redacted there, as the telemetry's
 
 
 async def get_config(ctx: Context, params: dict[str, Any]) -> Any:
@@ -35,7 +22,7 @@ async def get_config(ctx: Context, params: dict[str, Any]) -> Any:
 
 async def get_events(ctx: Context, params: dict[str, Any]) -> Any:
     events = ctx.api.supervisor.events(params.get("since"))
-    return {"events": [dataclasses.asdict(e) for e in events]}
+    return {"events": [redact(dataclasses.asdict(e)) for e in events]}
 
 
 ENDPOINTS = [

@@ -31,6 +31,7 @@ from server.api.messages import (
     Snapshot,
     StateUpdate,
 )
+from server.api.redact import redact_text
 from server.api.settings import ApiSettings
 from server.api.ws_client import Client, StateSubscription
 from server.daemon.control import ControlService
@@ -316,6 +317,6 @@ def _event_dict(event: StateEvent) -> dict[str, Any]:
         "device": event.device,
         "state": event.state.value,
         "previous": event.previous.value,
-        "fault": event.fault,
+        "fault": None if event.fault is None else redact_text(event.fault),
         "time": event.time,
     }
