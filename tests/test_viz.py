@@ -5,14 +5,18 @@ from __future__ import annotations
 import asyncio
 import threading
 from collections.abc import Callable
-from types import SimpleNamespace
 from typing import Any
 
 import aiohttp
+import msgspec
 import numpy as np
 import pytest
+import viser
+import websockets.asyncio.client
 from conftest import until as _until
 from rig_support import embedded_daemon
+from viser._messages import GuiUpdateMessage, ViewerCameraMessage
+from websockets.typing import Subprotocol
 
 from server.daemon.config import DaemonConfig
 from server.daemon.supervisor import Supervisor
@@ -112,7 +116,7 @@ async def test_scene_after_a_grasp_holds_the_path_and_the_truth(daemon, viz: Viz
     assert len(nodes["/truth/path/gripper"].points_m) == len(reps)  # type: ignore[union-attr]
 
 
-async def test_truth_checkbox_is_handed_to_the_loop(viz: VizService) -> None:
+async def test_set_show_truth_is_handed_to_the_loop(viz: VizService) -> None:
     await _until(lambda: "/truth/cameras/left/plane" in viz.nodes)
     loop_thread = threading.current_thread()
     seen: list[threading.Thread] = []
@@ -123,14 +127,54 @@ async def test_truth_checkbox_is_handed_to_the_loop(viz: VizService) -> None:
         set_show_truth(on)
 
     viz.set_show_truth = recording  # type: ignore[method-assign]
-    # As viser calls it: from one of its own threads, with a GUI event.
-    event = SimpleNamespace(target=SimpleNamespace(value=False))
-    await asyncio.to_thread(viz._on_truth_checkbox, event)
+    await asyncio.to_thread(viz.set_show_truth_threadsafe, False)
     await _until(lambda: not [n for n in viz.nodes if n.startswith("/truth")])
     assert seen == [loop_thread]
     assert "/controller/arm" in viz.nodes and "/table" in viz.nodes
     await asyncio.to_thread(viz.set_show_truth_threadsafe, True)
     await _until(lambda: "/truth/cameras/right/frustum" in viz.nodes)
+
+
+async def _viewer(port: int) -> Any:
+    """A viser client as the browser's is, at the message level; it counts as connected
+    once it has sent its camera."""
+    viewer = await websockets.asyncio.client.connect(
+        f"ws://127.0.0.1:{port}", subprotocols=[Subprotocol(f"viser-v{viser.__version__}")]
+    )
+    camera = ViewerCameraMessage(
+        (1.0, 0.0, 0.0, 0.0), (1.0, 1.0, 1.0), 1.0, 0.01, 100.0, 480, 640, (0.0, 0.0, 0.0),
+        (0.0, 0.0, 1.0),
+    )  # fmt: skip
+    await _send(viewer, camera)
+    return viewer
+
+
+async def _send(viewer: Any, message: Any) -> None:
+    await viewer.send(msgspec.msgpack.encode(message.as_serializable_dict()))
+
+
+async def test_a_viewer_hides_the_truth_for_itself_only(viz: VizService) -> None:
+    await _until(lambda: "/truth/object" in viz.nodes)
+    a, b = await _viewer(viz.port or 0), await _viewer(viz.port or 0)
+    try:
+        await _until(lambda: len(viz.toggles) == 2)
+        (_, mine), (_, theirs) = sorted(viz.toggles.items())  # by client id: a, then b
+        await _send(a, GuiUpdateMessage(mine.box._impl.uuid, {"value": False}))
+        await _until(lambda: mine.layer.visible is False)
+        assert theirs.layer.visible is True and theirs.box.value is True
+        assert viz.show_truth and "/truth/object" in viz.nodes  # still sent to everyone
+        # Setting the handle's attributes reaches no one else's: the other viewer's
+        # checkbox still works, and the daemon's state is not on any handle a viewer has.
+        await _send(a, GuiUpdateMessage(mine.box._impl.uuid, {"update_cb": []}))
+        await _send(b, GuiUpdateMessage(theirs.box._impl.uuid, {"value": False}))
+        await _until(lambda: theirs.layer.visible is False)
+        await _send(b, GuiUpdateMessage(theirs.box._impl.uuid, {"value": True}))
+        await _until(lambda: theirs.layer.visible is True)
+        assert viz.show_truth and "/truth/object" in viz.nodes
+    finally:
+        await a.close()
+        await b.close()
+    await _until(lambda: not viz.toggles)
 
 
 async def test_object_planes_pass_through_the_gripper_across_each_axis(daemon) -> None:

@@ -4,9 +4,15 @@ Drawn (see ``layers``): the robot frame and the table; from the controller's dat
 gripper as the arm reports it and, for the current grasp, the approach path repetition by
 repetition (``arm_mm`` is the gripper P, ``arm_mm + estimate_mm`` the estimated object O);
 and, on the simulated rig only, the truth from ``supervisor.rig.truth()`` as a translucent
-layer that a 'show truth' checkbox hides. The controller does not know where the cameras or
-the stand are, so they are drawn in the truth layer only: with real hardware no camera is
-drawn at all.
+layer. The controller does not know where the cameras or the stand are, so they are drawn in
+the truth layer only: with real hardware no camera is drawn at all.
+
+Viewers only look. Each gets a 'Show truth' checkbox of its own that hides the truth layer
+in that viewer alone (a client-side visibility of ``/truth``): viser lets a client set any
+attribute of a GUI handle it is shown, so no handle a client sees is shared with another
+viewer or leads to the daemon's state. The view has no token: it binds where the API does
+unless configured otherwise (``graspd serve`` refuses a different address beyond loopback
+without a strong token).
 
 Threads: viser serves from its own thread. The daemon's loop keeps the state (fed by the
 control events) and at most ``max_rate_hz`` times a second, when something changed, builds
@@ -32,7 +38,7 @@ from server.devices import names
 from server.devices.arm.base import ArmBase
 from server.devices.camera.base import CameraBase
 from server.devices.camera.frame import CCIR_SIZE
-from server.viz.layers import controller_layer, static_layer, truth_layer
+from server.viz.layers import TRUTH, controller_layer, static_layer, truth_layer
 from server.viz.nodes import Node
 from server.viz.views import (
     ArmView,
@@ -47,6 +53,15 @@ from server.viz.views import (
 from server.viz.writer import SceneWriter
 
 log = logging.getLogger("graspd.viz")
+
+
+@dataclasses.dataclass(frozen=True)
+class TruthToggle:
+    box: Any
+    """The viewer's checkbox (a viser GuiCheckboxHandle of that client)."""
+    layer: Any
+    """The viewer's own ``/truth`` frame, whose visibility hides the layer there."""
+
 
 DEFAULT_IMAGE_SIZE = CCIR_SIZE
 """CCIR frames, until a camera has delivered one."""
@@ -83,6 +98,9 @@ class VizService:
         """The port bound (viser moves on to the next free one if the requested is taken)."""
         self.max_rate_hz = max_rate_hz
         self.show_truth = True
+        """Whether the truth layer is sent at all (the daemon's choice; no viewer's)."""
+        self.toggles: dict[int, TruthToggle] = {}
+        """Each connected viewer's own truth checkbox, by viser client id."""
         self._grasp = GraspView()
         self._truth_path: list[TruthSample] = []
         self._dirty = True
@@ -144,11 +162,27 @@ class VizService:
         server.initial_camera.look_at = (0.35, 0.0, 0.1)
         server.gui.add_markdown(LEGEND)
         if with_truth:
-            box = server.gui.add_checkbox(
-                "Show truth", self.show_truth, hint="The simulator's true poses (translucent)"
-            )
-            box.on_update(self._on_truth_checkbox)
+            server.on_client_connect(self._add_truth_toggle)
+            server.on_client_disconnect(self._drop_truth_toggle)
         return server
+
+    def _drop_truth_toggle(self, client: viser.ClientHandle) -> None:
+        self.toggles.pop(client.client_id, None)
+
+    def _add_truth_toggle(self, client: viser.ClientHandle) -> None:
+        """Runs in viser's threads, once per viewer: its own checkbox over its own view of
+        the truth layer (the layer's nodes are the server's, shared; their parent's
+        visibility is set in this client only)."""
+        layer = client.scene.add_frame(TRUTH, show_axes=False)
+        box = client.gui.add_checkbox(
+            "Show truth", True, hint="The simulator's true poses (translucent), in this view"
+        )
+
+        def toggled(_: Any) -> None:
+            layer.visible = bool(box.value)
+
+        box.on_update(toggled)
+        self.toggles[client.client_id] = TruthToggle(box, layer)
 
     # -- state (event loop only) ------------------------------------------------------------------
 
@@ -164,10 +198,6 @@ class VizService:
     def set_show_truth(self, on: bool) -> None:
         self.show_truth = on
         self._dirty = True
-
-    def _on_truth_checkbox(self, event: Any) -> None:
-        """Runs in viser's thread pool."""
-        self.set_show_truth_threadsafe(bool(event.target.value))
 
     def set_show_truth_threadsafe(self, on: bool) -> None:
         """``set_show_truth`` from any thread: handed to the daemon's loop."""
