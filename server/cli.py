@@ -131,6 +131,7 @@ def _serve(args: argparse.Namespace) -> int:
     import os
     import secrets
 
+    from server.api.auth import MAKE_TOKEN, weak_token
     from server.daemon.config import ConfigError, DaemonConfig, load_config
 
     try:
@@ -174,9 +175,18 @@ def _serve(args: argparse.Namespace) -> int:
     if server.token is None and not loopback:
         print(
             f"graspd: refusing to bind {server.host!r} without a token: whoever reaches it could"
-            " move the robot. Set [server] token in the config, --token or GRASPD_TOKEN.",
+            " move the robot. Set [server] token in the config, --token or GRASPD_TOKEN."
+            f" Make one with: {MAKE_TOKEN}",
             file=sys.stderr,
         )
+        return 2
+    weak = None if loopback or server.token is None else weak_token(server.token, repr(server.host))
+    if weak is not None:
+        print(f"graspd: {weak}", file=sys.stderr)
+        return 2
+    refused = _viz_host(config)  # before a token is made up: a configured one counts
+    if refused is not None:
+        print(f"graspd: {refused}", file=sys.stderr)
         return 2
     if server.port and _port_taken(server.host, server.port):
         print(
@@ -196,9 +206,31 @@ def _serve(args: argparse.Namespace) -> int:
         return 1
 
 
+def _viz_host(config: DaemonConfig) -> str | None:
+    """Settle where the 3-D view binds (the API's address unless configured); why it may not,
+    or None. The view has no token of its own: it goes beyond loopback only where the API
+    does, or elsewhere with a strong token configured (a deliberate setup)."""
+    from server.api.auth import MAKE_TOKEN, weak_token
+
+    viz, server = config.viz, config.server
+    if viz.host is None:
+        viz.host = server.host
+    if _loopback(viz.host) or viz.host == server.host:
+        return None
+    where = f"the 3-D view to {viz.host!r}"
+    if server.token is None:
+        return (
+            f"refusing to bind {where} while the API binds {server.host!r} without a token:"
+            " leave [viz] host unset (it follows the API) or configure [server] token"
+            f" (make one with: {MAKE_TOKEN})"
+        )
+    return weak_token(server.token, where)
+
+
 async def _run_daemon(config: DaemonConfig) -> int:
     from aiohttp import web
 
+    from server.api import listen
     from server.api.app import make_app
     from server.composition import rig_factory
     from server.daemon.control import ControlService
@@ -219,7 +251,8 @@ async def _run_daemon(config: DaemonConfig) -> int:
         if config.viz.port:
             from server.viz import VizService
 
-            viz = VizService(supervisor, control, config.viz.host, config.viz.port)
+            viz_host = config.viz.host or config.server.host
+            viz = VizService(supervisor, control, viz_host, config.viz.port)
             await viz.start()
             components.append(viz)
         if config.recording.directory:
@@ -247,17 +280,16 @@ async def _run_daemon(config: DaemonConfig) -> int:
                           fox.port, e)  # fmt: skip
                 return 1
             components.append(live)
-        runner = web.AppRunner(
-            make_app(supervisor, control=control),
-            handle_signals=False,
-            shutdown_timeout=2.0,  # the API ends its streams and websockets itself
-            access_log_format='remote=%a request="%r" status=%s bytes=%b duration_s=%Tf',
-        )
-        await runner.setup()
         host, port = config.server.host, config.server.port
-        site = web.TCPSite(runner, host, port)
         try:
-            await site.start()
+            runner, _, _ = await listen.start(
+                make_app(supervisor, control=control),
+                host,
+                port,
+                handle_signals=False,
+                shutdown_timeout=2.0,  # the API ends its streams and websockets itself
+                access_log_format='remote=%a request="%r" status=%s bytes=%b duration_s=%Tf',
+            )
         except OSError as e:
             log.error("event=bind_failed host=%s port=%s error=%s", host, port, str(e))
             return 1

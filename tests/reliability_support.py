@@ -125,15 +125,12 @@ async def serve_api(
     sup: Supervisor, ctl: ControlService, token: str | None = "reliability-token"
 ) -> tuple[Any, str]:
     """The daemon's API on a free port of 127.0.0.1: (runner, base URL). ``runner.cleanup()``."""
-    from aiohttp import web
-
+    from server.api import listen
     from server.api.app import make_app
     from server.api.settings import ApiSettings
 
-    runner = web.AppRunner(make_app(sup, control=ctl, settings=ApiSettings(token=token)))
-    await runner.setup()
-    site = web.TCPSite(runner, "127.0.0.1", 0)
-    await site.start()
+    app = make_app(sup, control=ctl, settings=ApiSettings(token=token))
+    runner, site, _ = await listen.start(app, "127.0.0.1", 0)
     port = site._server.sockets[0].getsockname()[1]  # type: ignore[union-attr]
     return runner, f"http://127.0.0.1:{port}"
 

@@ -93,15 +93,17 @@ async def test_a_wrong_token_is_refused_even_on_reads(api) -> None:
     assert resp.status == 401
 
 
-def test_tickets_are_single_use_and_expire() -> None:
+def test_tickets_are_single_use_scoped_and_expire() -> None:
     auth = Auth("t", ttl_s=30.0)
     a, b = auth.issue(), auth.issue()
     assert a != b
-    assert auth.redeem(a) and not auth.redeem(a)
-    assert not auth.redeem("unknown")
+    assert auth.redeem(a, "ws") and not auth.redeem(a, "ws")
+    assert not auth.redeem("unknown", "ws")
     expired = Auth("t", ttl_s=-1.0)
-    assert not expired.redeem(expired.issue())
-    assert auth.redeem(b)
+    assert not expired.redeem(expired.issue(), "ws")
+    c = auth.issue("cameras/left/stream")
+    assert not auth.redeem(c, "ws") and not auth.redeem(c, "cameras/left/stream")  # used up
+    assert auth.redeem(b, "ws")
 
 
 def test_settings_from_the_config() -> None:

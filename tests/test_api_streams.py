@@ -27,8 +27,8 @@ def decode(jpeg: bytes) -> np.ndarray:
     return img
 
 
-async def ticket(client) -> str:
-    resp = await client.post("/api/v1/auth/ticket", headers=AUTH)
+async def ticket(client, scope: str = "ws") -> str:
+    resp = await client.post("/api/v1/auth/ticket", json={"scope": scope}, headers=AUTH)
     assert resp.status == 200
     body = await resp.json()
     assert body["expires_in_s"] > 0
@@ -98,7 +98,7 @@ async def test_streams_and_the_websocket_need_a_fresh_ticket_when_reads_are_prot
     assert (await client.get("/api/v1/state")).status == 401
     assert (await client.get("/api/v1/state", headers=AUTH)).status == 200
 
-    t = await ticket(client)
+    t = await ticket(client, "cameras/left/stream")
     resp = await client.get("/api/v1/cameras/left/stream", params={"token": t})
     assert resp.status == 200
     assert len(await read_parts(resp, 2)) == 2
@@ -128,7 +128,7 @@ async def test_a_used_or_unknown_ticket_is_refused_even_where_reads_are_open(
     assert resp.status == 200  # open reads: no ticket needed
     resp = await client.post("/api/v1/auth/ticket", headers=AUTH)
     assert (await resp.json())["expires_in_s"] == 30.0
-    t = await ticket(client)
+    t = await ticket(client, "cameras/left/snapshot")
     assert (await client.get("/api/v1/cameras/left/snapshot", params={"token": t})).status == 200
     assert (await client.get("/api/v1/cameras/left/snapshot", params={"token": t})).status == 401
     assert (await client.get("/api/v1/cameras/left/stream", params={"token": "x"})).status == 401
@@ -137,7 +137,7 @@ async def test_a_used_or_unknown_ticket_is_refused_even_where_reads_are_open(
 async def test_an_expired_ticket_is_refused(rig, make_client) -> None:
     sup, ctl = rig
     client = await make_client(sup, ctl, ticket_ttl_s=0.1)
-    t = await ticket(client)
+    t = await ticket(client, "cameras/left/snapshot")
     await asyncio.sleep(0.2)
     assert (await client.get("/api/v1/cameras/left/snapshot", params={"token": t})).status == 401
 

@@ -57,7 +57,9 @@ def test_every_operation_that_is_not_a_read_is_a_mutating_endpoint() -> None:
 
 async def test_every_mutating_operation_refuses_without_the_token(aiohttp_client) -> None:
     async with daemon() as (sup, ctl):
-        client = await aiohttp_client(make_app(sup, control=ctl, settings=ApiSettings(TOKEN)))
+        # Every wrong credential is counted: let them all in, to see each one refused.
+        settings = ApiSettings(TOKEN, auth_failures=10_000)
+        client = await aiohttp_client(make_app(sup, control=ctl, settings=settings))
         moved: list[Any] = []
         sup.bus.subscribe(
             lambda e: moved.append(e) if e.device in MOVERS and e.state == DeviceState.MOVING
@@ -98,8 +100,8 @@ async def test_a_ticket_works_once(aiohttp_client) -> None:
         settings = ApiSettings(TOKEN, protect_reads=True, ticket_ttl_s=30.0)
         client = await aiohttp_client(make_app(sup, control=ctl, settings=settings))
 
-        async def ticket() -> str:
-            resp = await client.post("/api/v1/auth/ticket", headers=AUTH)
+        async def ticket(scope: str = "ws") -> str:
+            resp = await client.post("/api/v1/auth/ticket", json={"scope": scope}, headers=AUTH)
             assert resp.status == 200
             return str((await resp.json())["ticket"])
 
@@ -115,7 +117,7 @@ async def test_a_ticket_works_once(aiohttp_client) -> None:
             await client.ws_connect(f"/api/v1/ws?token={t}")
         assert refused.value.status == 401
         # A camera snapshot alike; and a ticket used on one route is gone for the others.
-        t = await ticket()
+        t = await ticket("cameras/left/snapshot")
         assert (await client.get(f"/api/v1/cameras/left/snapshot?token={t}")).status == 200
         assert (await client.get(f"/api/v1/cameras/left/snapshot?token={t}")).status == 401
         with pytest.raises(WSServerHandshakeError):

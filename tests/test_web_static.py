@@ -36,7 +36,8 @@ async def test_the_page_and_its_files_need_no_token(aiohttp_client) -> None:
         r = await client.get(ref)
         assert r.status == 200, ref
         assert r.headers["Content-Type"] == CONTENT_TYPES[Path(ref).suffix], ref
-        assert "Content-Security-Policy" not in r.headers
+        # Only the framing part of the policy: the page's own is for HTML.
+        assert r.headers["Content-Security-Policy"] == "frame-ancestors 'none'", ref
     # The API behind it still wants the token (protect_reads here).
     assert (await client.get("/api/v1/state")).status == 401
 

@@ -22,8 +22,11 @@ from server.api import (
 from server.api.auth import Auth
 from server.api.context import API_STATE, ApiState, rig_state
 from server.api.errors import json_response
+from server.api.guard import host_middleware
+from server.api.guard import on_prepare as framing_headers
 from server.api.jsonrpc import JsonRpc
 from server.api.openapi import document
+from server.api.redact import redact
 from server.api.registry import Registry
 from server.api.rest import API, add_routes, cors, errors_middleware
 from server.api.settings import ApiSettings
@@ -69,14 +72,19 @@ def make_app(
     reg = registry()
     operator = Operator(supervisor, control)
     telemetry = Telemetry(
-        lambda: rig_state(supervisor, control, operator), supervisor, control, settings
+        lambda: redact(rig_state(supervisor, control, operator)), supervisor, control, settings
     )
     api = ApiState(
         supervisor=supervisor,
         control=control,
         operator=operator,
         settings=settings,
-        auth=Auth(settings.token, settings.ticket_ttl_s),
+        auth=Auth(
+            settings.token,
+            settings.ticket_ttl_s,
+            max_failures=settings.auth_failures,
+            window_s=settings.auth_window_s,
+        ),
         registry=reg,
         telemetry=telemetry,
         streams=CameraStreams(supervisor, settings.stream_fps, settings.jpeg_quality),
@@ -84,13 +92,17 @@ def make_app(
 
     middlewares = [errors_middleware, dashboard()]  # dashboard: web/ at / and /static/
     if settings.cors_origins:
-        preflight, on_prepare = cors(settings.cors_origins)
+        preflight, cors_headers = cors(settings.cors_origins)
         middlewares.insert(0, preflight)
+    middlewares.insert(0, host_middleware(settings))  # first: a foreign name gets nothing
     app = web.Application(middlewares=middlewares, client_max_size=settings.max_body_bytes)
+    app.on_response_prepare.append(framing_headers)
     if settings.cors_origins:
-        app.on_response_prepare.append(on_prepare)
+        app.on_response_prepare.append(cors_headers)
     app[API_STATE] = api
-    app[JSONRPC] = JsonRpc(api, reg)
+    app[JSONRPC] = JsonRpc(
+        api, reg, max_batch=settings.max_batch, max_in_flight=settings.max_rpc_in_flight
+    )
     app[OPENAPI] = document(reg)
 
     add_routes(app, reg)

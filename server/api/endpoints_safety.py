@@ -5,11 +5,17 @@ from __future__ import annotations
 from typing import Any
 
 from server.api.context import Context
-from server.api.registry import Endpoint, Param
+from server.api.registry import MAX_TEXT, Endpoint, Param
+
+
+def short_reason(text: str) -> str:
+    """The stop's reason as kept (state, log): cut to ``MAX_TEXT`` characters. A long reason
+    is cut rather than refused: an emergency stop is never refused for its wording."""
+    return text if len(text) <= MAX_TEXT else text[: MAX_TEXT - 1] + "…"
 
 
 async def stop(ctx: Context, params: dict[str, Any]) -> Any:
-    reason = params.get("reason") or f"emergency stop ({ctx.transport})"
+    reason = short_reason(params.get("reason") or f"emergency stop ({ctx.transport})")
     cancelled = await ctx.api.operator.stop(reason)
     return {"estop": ctx.api.supervisor.snapshot()["estop"], "grasp_cancelled": cancelled}
 
@@ -27,7 +33,8 @@ async def home(ctx: Context, params: dict[str, Any]) -> Any:
 ENDPOINTS = [
     Endpoint(
         "rig.stop", stop, "POST", "stop",
-        params=(Param("reason", "string", "Why, for the log and the state."),),
+        params=(Param("reason", "string", f"Why, for the log and the state (cut to {MAX_TEXT} "
+                      "characters).", max_length=None),),
         mutates=True,
         summary="Emergency stop: every device halted at once, the grasp cancelled, vergence "
         "held; latched until POST reset.",

@@ -4,15 +4,20 @@ from __future__ import annotations
 
 from typing import Any
 
+from server.api.auth import SCOPES
 from server.api.context import Context
-from server.api.errors import bad_request
+from server.api.errors import bad_request, forbidden
 from server.api.messages import TOPICS
 from server.api.registry import Endpoint, Param, number
 
 
 async def ticket(ctx: Context, params: dict[str, Any]) -> Any:
+    if ctx.client is not None and ctx.client.via_ticket:
+        # A ticket is a narrow, short-lived grant; it must not breed lasting ones.
+        raise forbidden("ticket_session", "a session opened by a ticket cannot mint tickets")
     auth = ctx.api.auth
-    return {"ticket": auth.issue(), "expires_in_s": auth.ttl_s}
+    scope = params["scope"]
+    return {"ticket": auth.issue(scope), "scope": scope, "expires_in_s": auth.ttl_s}
 
 
 async def subscribe(ctx: Context, params: dict[str, Any]) -> Any:
@@ -35,9 +40,12 @@ TOPIC_LIST = Param("topics", "strings", "Some of: " + ", ".join(TOPICS) + ".", c
 
 ENDPOINTS = [
     Endpoint(
-        "auth.ticket", ticket, "POST", "auth/ticket", mutates=True,
-        summary="A one-shot ticket for ?token= on the websocket and the camera streams "
-        "(browsers cannot set headers there); valid once, for 30 s.",
+        "auth.ticket", ticket, "POST", "auth/ticket", mutates=True, errors=(403,),
+        params=(Param("scope", "string", "The one route the ticket opens (under /api/v1/).",
+                      default="ws", choices=SCOPES),),
+        summary="A one-shot ticket for ?token= on the websocket or one camera route "
+        "(browsers cannot set headers there); valid once, for 30 s, on that route only. "
+        "Not over a websocket that was itself opened by a ticket (403).",
     ),
     Endpoint(
         "subscribe", subscribe,

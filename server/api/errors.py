@@ -45,6 +45,10 @@ def unauthorized(message: str = "a valid bearer token is required") -> ApiError:
     return ApiError(401, "unauthorized", message)
 
 
+def forbidden(code: str, message: str) -> ApiError:
+    return ApiError(403, code, message)
+
+
 def not_found(code: str, message: str) -> ApiError:
     return ApiError(404, code, message)
 
@@ -53,14 +57,24 @@ def invalid(code: str, message: str) -> ApiError:
     return ApiError(422, code, message)
 
 
-# aiohttp's own refusals (no route, wrong verb, body too large) in the API's shape.
+# aiohttp's own refusals (no route, wrong verb, body too large, a malformed request) in the
+# API's shape.
 HTTP_CODES = {
     400: "bad_request",
     401: "unauthorized",
     403: "forbidden",
     404: "not_found",
     405: "method_not_allowed",
+    408: "timeout",
     413: "too_large",
+    414: "too_large",
+    417: "expectation_failed",
+    421: "misdirected",
+    429: "too_many_requests",
+    431: "too_large",
+    501: "not_implemented",
+    503: "unavailable",
+    505: "http_version",
 }
 
 
@@ -81,6 +95,10 @@ def as_api_error(exc: BaseException) -> ApiError:
         return ApiError(502, "device_error", str(exc))
     if isinstance(exc, web.HTTPException):
         return ApiError(exc.status, HTTP_CODES.get(exc.status, "http_error"), exc.reason)
+    if isinstance(exc, RecursionError):
+        # What json.loads raises for nesting deeper than the interpreter's stack: the
+        # client's doing, not a fault of ours.
+        return bad_request("too_deep", "the JSON is nested too deeply")
     log.error("event=handler_failed error=%r", exc, exc_info=exc)
     return ApiError(500, "internal", f"internal error: {type(exc).__name__}")
 

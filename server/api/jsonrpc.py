@@ -4,10 +4,16 @@ Protocol errors keep the spec's codes (-32700 parse, -32600 invalid request, -32
 method, -32602 invalid params). A refusal by the rig uses the HTTP status the same
 endpoint answers over REST as its code, as Moonraker does (409, 503 ...); ``data`` holds
 the status and the API's error code either way.
+
+What clients send cannot hold the event loop: a batch holds at most ``max_batch`` requests
+(a longer one is refused whole, -32600 with status 413), the loop is given up between a
+batch's requests, and at most ``max_in_flight`` requests are worked on at once over all
+connections. ``rig.stop`` jumps that queue: an e-stop never waits behind client work.
 """
 
 from __future__ import annotations
 
+import asyncio
 import json
 from collections.abc import Callable
 from typing import Any
@@ -21,6 +27,8 @@ INVALID_REQUEST = -32600
 METHOD_NOT_FOUND = -32601
 INVALID_PARAMS = -32602
 INTERNAL_ERROR = -32603
+PRIORITY = frozenset({"rig.stop"})
+"""Methods that never wait for a work slot."""
 
 
 def _error(id_: Any, code: int, message: str, status: int, api_code: str) -> dict[str, Any]:
@@ -42,9 +50,13 @@ def error_reply(id_: Any, error: ApiError) -> dict[str, Any]:
 
 
 class JsonRpc:
-    def __init__(self, api: ApiState, registry: Registry) -> None:
+    def __init__(
+        self, api: ApiState, registry: Registry, *, max_batch: int = 64, max_in_flight: int = 64
+    ) -> None:
         self.api = api
         self.registry = registry
+        self.max_batch = max_batch
+        self._work = asyncio.Semaphore(max_in_flight)
 
     async def handle(
         self, text: str, *, authed: bool, client: Any = None
@@ -53,15 +65,32 @@ class JsonRpc:
         after it has been queued (a subscription's snapshots)."""
         after: list[Callable[[], None]] = []
         try:
-            message = json.loads(text)
+            if any(f'"{m}"' in text for m in PRIORITY):
+                message = json.loads(text)
+            else:
+                async with self._work:  # parsing is client work too
+                    message = json.loads(text)
         except ValueError as e:
             unparsed = _error(None, PARSE_ERROR, f"not JSON: {e}", 400, "bad_json")
             return dumps(unparsed), after
+        except RecursionError:
+            deep = _error(None, PARSE_ERROR, "the JSON is nested too deeply", 400, "too_deep")
+            return dumps(deep), after
         if isinstance(message, list):
             if not message:
                 empty = _error(None, INVALID_REQUEST, "an empty batch", 400, "bad_request")
                 return dumps(empty), after
-            replies = [await self._one(m, authed, client, after) for m in message]
+            if len(message) > self.max_batch:
+                too_many = _error(
+                    None, INVALID_REQUEST,
+                    f"a batch of {len(message)} requests; at most {self.max_batch}",
+                    413, "batch_too_large",
+                )  # fmt: skip
+                return dumps(too_many), after
+            replies = []
+            for m in message:
+                replies.append(await self._one(m, authed, client, after))
+                await asyncio.sleep(0)  # the loop's other work between the requests
             kept = [r for r in replies if r is not None]
             return (dumps(kept) if kept else None), after
         reply = await self._one(message, authed, client, after)
@@ -101,7 +130,11 @@ class JsonRpc:
                 raise ApiError(422, "invalid_params", "params must be an object (named)")
             checked = endpoint.validate(params)
             ctx = Context(self.api, "jsonrpc", authed, client)
-            result = await invoke(endpoint, ctx, checked)
+            if method in PRIORITY:
+                result = await invoke(endpoint, ctx, checked)
+            else:
+                async with self._work:
+                    result = await invoke(endpoint, ctx, checked)
         except Exception as e:
             return None if notification else error_reply(id_, as_api_error(e))
         after.extend(ctx.after_reply)

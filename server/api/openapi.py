@@ -12,7 +12,7 @@ from server.api.messages import (
     Snapshot,
     StateUpdate,
 )
-from server.api.registry import Endpoint, Param, Registry
+from server.api.registry import MAX_ITEMS, Endpoint, Param, Registry
 from server.api.rest import API, BODY_VERBS
 
 VERSION = "1.0.0"
@@ -76,11 +76,15 @@ def schema(p: Param) -> dict[str, Any]:
         items: dict[str, Any] = {"type": "string"}
         if p.choices:
             items["enum"] = list(p.choices)
-        out: dict[str, Any] = {"type": "array", "items": items}
+        elif p.max_length is not None:
+            items["maxLength"] = p.max_length
+        out: dict[str, Any] = {"type": "array", "items": items, "maxItems": MAX_ITEMS}
     else:
         out = {"type": kinds[p.kind]}
         if p.choices:
             out["enum"] = list(p.choices)
+        elif p.kind == "string" and p.max_length is not None:
+            out["maxLength"] = p.max_length
     if p.minimum is not None:
         out["minimum"] = p.minimum
     if p.maximum is not None:

@@ -22,6 +22,12 @@ if TYPE_CHECKING:
 Kind = Literal["number", "integer", "boolean", "string", "strings"]
 Handler = Callable[["Context", dict[str, Any]], Awaitable[Any]]
 
+MAX_TEXT = 200
+"""Characters a string parameter may hold unless it says otherwise (free text is logged and
+copied into every state message: it must stay small)."""
+MAX_ITEMS = 64
+"""Strings a list parameter may hold."""
+
 _TRUE = ("1", "true", "yes", "on")
 _FALSE = ("0", "false", "no", "off")
 
@@ -39,6 +45,8 @@ class Param:
     choices: tuple[str, ...] | None = None
     in_path: bool = False
     """Part of the REST path (``{name}``); over JSON-RPC an ordinary, required parameter."""
+    max_length: int | None = MAX_TEXT
+    """Longest string (or list item) taken; None: the handler caps it itself."""
 
     def parse(self, value: Any, *, text: bool) -> Any:
         """The checked value; ``text``: it came from a query string or a path, as a string."""
@@ -63,8 +71,19 @@ class Param:
             not isinstance(value, list) or not all(isinstance(v, str) for v in value)
         ):
             raise self._wrong(value, "a list of strings")
+        self._check_size(value)
         self._check_range(value)
         return value
+
+    def _check_size(self, value: Any) -> None:
+        if self.kind == "strings" and len(value) > MAX_ITEMS:
+            raise invalid("too_long", f"{self.name!r} holds at most {MAX_ITEMS} items")
+        if self.kind in ("string", "strings") and self.max_length is not None:
+            values = value if isinstance(value, list) else [value]
+            if any(len(v) > self.max_length for v in values):
+                raise invalid(
+                    "too_long", f"{self.name!r} must be at most {self.max_length} characters"
+                )
 
     def _from_text(self, value: str) -> Any:
         try:

@@ -3,6 +3,7 @@ every failure, aiohttp's own 404 and 405 included, the API's JSON error."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import logging
 import re
@@ -59,7 +60,8 @@ def _handler(endpoint: Endpoint) -> Any:
             )
         path = dict(request.match_info)
         if endpoint.verb in BODY_VERBS:
-            params = endpoint.validate(await _body(request), path=path)
+            body = await _body(request, api.settings.body_timeout_s)
+            params = endpoint.validate(body, path=path)
         else:
             query = {k: v for k, v in request.query.items() if k != "token"}
             params = endpoint.validate(query, text=True, path=path)
@@ -70,14 +72,20 @@ def _handler(endpoint: Endpoint) -> Any:
     return handle
 
 
-async def _body(request: web.Request) -> dict[str, Any]:
-    raw = await request.read()  # over client_max_size: aiohttp's 413
+async def _body(request: web.Request, timeout_s: float) -> dict[str, Any]:
+    try:
+        async with asyncio.timeout(timeout_s):  # a body trickled in must not hold a slot
+            raw = await request.read()  # over client_max_size: aiohttp's 413
+    except TimeoutError:
+        raise ApiError(408, "timeout", f"the body did not arrive within {timeout_s:g} s") from None
     if not raw.strip():
         return {}
     try:
         data = json.loads(raw)
     except (ValueError, UnicodeDecodeError) as e:
         raise bad_request("bad_json", f"the body is not valid JSON: {e}") from None
+    except RecursionError:
+        raise bad_request("too_deep", "the body's JSON is nested too deeply") from None
     if not isinstance(data, dict):
         raise bad_request("not_object", "the body must be a JSON object")
     return data

@@ -1,4 +1,5 @@
-"""What the API is told at start: the token, who may read, and the telemetry's pace."""
+"""What the API is told at start: the token, who may read, the telemetry's pace, and the
+limits that keep the event loop responsive whatever clients send."""
 
 from __future__ import annotations
 
@@ -30,6 +31,28 @@ class ApiSettings:
     close_timeout_s: float = 1.0
     """How long a websocket close may wait for the peer before the connection is cut."""
     max_body_bytes: int = 64 * 1024
+    allowed_origins: tuple[str, ...] = ()
+    """Origins besides the daemon's own whose pages may open the websocket ("*": any)."""
+    allowed_hosts: tuple[str, ...] = ()
+    """Host names besides loopback names and IP addresses the API answers to ("*": any);
+    a name the daemon does not know is refused (DNS rebinding)."""
+    max_batch: int = 64
+    """Requests one JSON-RPC batch may hold; a longer one is refused whole."""
+    max_rpc_in_flight: int = 64
+    """JSON-RPC requests being worked on at once over all websockets (stops excepted)."""
+    max_websockets: int = 100
+    """Websockets open at once; ``websocket_reserve`` of them only for token sessions."""
+    websocket_reserve: int = 16
+    max_connections: int = 512
+    """TCP connections held at once; beyond it the oldest idle one is closed."""
+    header_timeout_s: float = 10.0
+    """A connection that has not sent a whole request within this is closed (also the
+    keep-alive time between requests)."""
+    body_timeout_s: float = 10.0
+    """A request body not read within this is answered 408."""
+    auth_failures: int = 10
+    """Wrong credentials one peer may present within ``auth_window_s``; then 429."""
+    auth_window_s: float = 60.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.telemetry_hz) and 0 < self.telemetry_hz <= 100):
@@ -40,17 +63,33 @@ class ApiSettings:
             raise ValueError("stream_fps must be > 0")
         if self.token == "":
             raise ValueError("an empty token is no token: use None")
+        for name in ("max_batch", "max_rpc_in_flight", "max_websockets", "max_connections",
+                     "auth_failures"):  # fmt: skip
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1")
+        if not 0 <= self.websocket_reserve < self.max_websockets:
+            raise ValueError("websocket_reserve must be in [0, max_websockets)")
+        for name in ("header_timeout_s", "body_timeout_s", "auth_window_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be > 0")
 
     @classmethod
     def from_server_config(cls, server: Any, token: str | None = None) -> ApiSettings:
         """From the config's [server] table; ``token`` overrides its token.
 
-        Keys the table does not have (yet) keep their defaults, so the config can grow
-        ``protect_reads``, ``cors_origins`` and ``telemetry_hz`` without a change here.
+        Keys the table does not have keep their defaults, so the config can grow without
+        a change here.
         """
-        return cls(
-            token=token if token is not None else (getattr(server, "token", None) or None),
-            protect_reads=bool(getattr(server, "protect_reads", False)),
-            cors_origins=tuple(getattr(server, "cors_origins", ()) or ()),
-            telemetry_hz=float(getattr(server, "telemetry_hz", 20.0)),
-        )
+        kw: dict[str, Any] = {
+            "token": token if token is not None else (getattr(server, "token", None) or None),
+            "protect_reads": bool(getattr(server, "protect_reads", False)),
+            "cors_origins": tuple(getattr(server, "cors_origins", ()) or ()),
+            "telemetry_hz": float(getattr(server, "telemetry_hz", 20.0)),
+            "allowed_origins": tuple(getattr(server, "allowed_origins", ()) or ()),
+            "allowed_hosts": tuple(getattr(server, "allowed_hosts", ()) or ()),
+        }
+        for name in ("max_connections", "max_websockets"):
+            if getattr(server, name, None) is not None:
+                kw[name] = int(getattr(server, name))
+        return cls(**kw)

@@ -50,7 +50,7 @@ HEADERS = {
 CSP = (
     "default-src 'self'; img-src 'self' data: blob:; connect-src 'self' ws: wss:; "
     "frame-src http: https:; style-src 'self' 'unsafe-inline'; script-src 'self'; "
-    "object-src 'none'; base-uri 'none'; form-action 'self'"
+    "object-src 'none'; base-uri 'none'; form-action 'self'; frame-ancestors 'none'"
 )
 
 
@@ -84,15 +84,17 @@ def dashboard(root: Path = WEB_DIR) -> Any:
 
 def _inside(root: Path, rel: str) -> Path:
     """``root/rel`` if it is a servable file under ``root``; else a 404."""
-    target = (root / rel).resolve()
+    missing = not_found("not_found", f"no file {rel[:100]!r} in the dashboard")
+    if "\x00" in rel:  # no file name holds one; the OS would refuse it (ValueError)
+        raise missing
+    try:
+        target = (root / rel).resolve()
+        servable = target.is_relative_to(root) and target.is_file()
+    except (OSError, ValueError):  # a name too long, a loop of links ...
+        raise missing from None
     hidden = any(part.startswith(".") for part in Path(rel).parts)
-    if (
-        hidden
-        or not target.is_relative_to(root)
-        or not target.is_file()
-        or target.suffix not in CONTENT_TYPES
-    ):
-        raise not_found("not_found", f"no file {rel!r} in the dashboard")
+    if hidden or not servable or target.suffix not in CONTENT_TYPES:
+        raise missing
     return target
 
 

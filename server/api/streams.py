@@ -172,24 +172,26 @@ class CameraStreams:
 # -- the handlers ---------------------------------------------------------------------------
 
 
-def _encoder(request: web.Request) -> Encoder:
+def _encoder(request: web.Request, kind: str) -> Encoder:
     api = request.app[API_STATE]
-    authed = api.auth.authenticate(request, ticket=True)  # a wrong or used ticket: 401
+    side = request.match_info["side"]
+    # A wrong, used or other route's ticket: 401.
+    authed = api.auth.authenticate(request, scope=f"cameras/{side}/{kind}")
     if api.settings.protect_reads and not authed:
         raise unauthorized("this daemon needs a token or a ticket for the cameras")
     unknown = sorted(set(request.query) - {"token", "overlay"})
     if unknown:
         raise ApiError(422, "unknown_field", f"unknown parameter(s) {', '.join(unknown)}")
     with_overlay = bool(OVERLAY.parse(request.query.get("overlay", "0"), text=True))
-    return api.streams.encoder(request.match_info["side"], with_overlay)
+    return api.streams.encoder(side, with_overlay)
 
 
 async def stream_handler(request: web.Request) -> web.StreamResponse:
-    return await stream(request, _encoder(request))
+    return await stream(request, _encoder(request, "stream"))
 
 
 async def snapshot_handler(request: web.Request) -> web.StreamResponse:
-    encoder = _encoder(request)
+    encoder = _encoder(request, "snapshot")
     async with encoder.watching():
         try:
             async with asyncio.timeout(SNAPSHOT_TIMEOUT_S):

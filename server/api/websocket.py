@@ -1,9 +1,12 @@
 """``/api/v1/ws``: JSON-RPC 2.0 and telemetry on one websocket.
 
 Who the client is gets settled at the upgrade: ``Authorization: Bearer`` or a one-shot
-``?token=`` ticket makes a session that may call mutating methods; without either (when
-reads are open) it may only read and subscribe. Each request runs as a task of its own, so
-a long jog does not hold up a ``stop`` sent after it.
+``?token=`` ticket (scope ``ws``) makes a session that may call mutating methods (one opened
+by a ticket may not mint more tickets); without either (when reads are open) it may only
+read and subscribe. A page from another origin is refused (``guard``), and so is a client
+beyond ``max_websockets`` (the last ``websocket_reserve`` places are for token sessions).
+Each request runs as a task of its own, so a long jog does not hold up a ``stop`` sent
+after it; every message gets a reply, an unforeseen failure a JSON-RPC internal error.
 """
 
 from __future__ import annotations
@@ -14,29 +17,37 @@ import logging
 
 from aiohttp import WSMsgType, web
 
+from server.api.auth import via_ticket
 from server.api.context import API_STATE
-from server.api.errors import unauthorized
-from server.api.jsonrpc import JsonRpc
+from server.api.errors import ApiError, dumps, unauthorized
+from server.api.guard import check_origin
+from server.api.jsonrpc import INTERNAL_ERROR, JsonRpc
 from server.api.ws_client import Client
 
 log = logging.getLogger("graspd.api.ws")
 
 MAX_IN_FLIGHT = 32
 """Requests one client may have running; the next waits (its reader stalls meanwhile)."""
-MAX_MESSAGE_BYTES = 256 * 1024
+MAX_MESSAGE_BYTES = 64 * 1024
+"""A longer message closes the connection (1009): a full batch of requests fits in it."""
 JSONRPC = web.AppKey("jsonrpc", JsonRpc)
 
 
 async def ws_handler(request: web.Request) -> web.StreamResponse:
     api = request.app[API_STATE]
-    authed = api.auth.authenticate(request, ticket=True)  # a wrong credential: 401
-    if api.settings.protect_reads and not authed:
+    settings = api.settings
+    check_origin(request, settings)  # before the credential: a foreign page learns nothing
+    authed = api.auth.authenticate(request, scope="ws")  # a wrong credential: 401
+    if settings.protect_reads and not authed:
         raise unauthorized("this daemon needs a token or a ticket for the websocket")
+    room = settings.max_websockets - (0 if authed else settings.websocket_reserve)
+    if len(api.telemetry.clients) >= room:
+        raise ApiError(503, "too_many_websockets", f"{room} websockets are open; try later")
     ws = web.WebSocketResponse(
         heartbeat=api.settings.heartbeat_s, max_msg_size=MAX_MESSAGE_BYTES, compress=False
     )
     await ws.prepare(request)
-    client = Client(ws, request, authed, api.settings)
+    client = Client(ws, request, authed, api.settings, via_ticket=authed and via_ticket(request))
     api.telemetry.add(client)
     rpc = request.app[JSONRPC]
     tasks: set[asyncio.Task[None]] = set()
@@ -74,7 +85,9 @@ async def _serve(rpc: JsonRpc, client: Client, text: str) -> None:
         reply, after = await rpc.handle(text, authed=client.authed, client=client)
     except Exception:
         log.exception("event=rpc_failed peer=%s", client.peer)
-        return
+        failed = {"code": INTERNAL_ERROR, "message": "internal error",
+                  "data": {"status": 500, "code": "internal"}}  # fmt: skip
+        reply, after = dumps({"jsonrpc": "2.0", "id": None, "error": failed}), []
     if reply is not None:
         await client.reply(reply)
     for callback in after:

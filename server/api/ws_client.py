@@ -36,11 +36,19 @@ class Client:
     """One websocket connection: its queue, the task that writes it, its subscriptions."""
 
     def __init__(
-        self, ws: web.WebSocketResponse, request: web.Request, authed: bool, settings: ApiSettings
+        self,
+        ws: web.WebSocketResponse,
+        request: web.Request,
+        authed: bool,
+        settings: ApiSettings,
+        *,
+        via_ticket: bool = False,
     ) -> None:
         self.ws = ws
         self.request = request
         self.authed = authed
+        self.via_ticket = via_ticket
+        """Opened by a ticket, not the token: it may not mint tickets."""
         self.peer = request.remote or "?"
         self.topics: set[str] = set()
         self.state: StateSubscription | None = None

@@ -51,6 +51,15 @@ class ServerConfig:
     """Origins allowed cross-origin access to the API; empty: CORS off."""
     telemetry_hz: float = 20.0
     """Default websocket telemetry rate (a client may ask for less)."""
+    allowed_origins: list[str] = field(default_factory=list)
+    """Origins besides the dashboard's own whose pages may open the websocket."""
+    allowed_hosts: list[str] = field(default_factory=list)
+    """Host names the API answers to besides loopback names and IP addresses (DNS
+    rebinding: a page's own name pointed at this host is refused)."""
+    max_connections: int = 512
+    """TCP connections held at once (keep it well under the process's descriptor limit)."""
+    max_websockets: int = 100
+    """Websockets open at once (16 of them kept for sessions with the token)."""
 
 
 @dataclass
@@ -110,8 +119,9 @@ class ControlConfig:
 
 @dataclass
 class VizConfig:
-    host: str = "127.0.0.1"
-    """The 3-D view's address: loopback by default (the view has no token)."""
+    host: str | None = None
+    """The 3-D view's address; unset: where the API binds. The view has no token: another
+    address beyond loopback needs a [server] token (it shows the rig to whoever reaches it)."""
     port: int = 8081
     """0: no 3-D view."""
 

@@ -61,10 +61,11 @@ export class Api {
   post(path, body = {}) { return this.request("POST", path, body); }
   del(path) { return this.request("DELETE", path); }
 
-  /** A one-shot ticket for ?token= (null when not logged in: reads are open). */
-  async ticket() {
+  /** A one-shot ticket for ?token= on one route, ``scope`` ("ws", "cameras/left/stream" ...);
+   * null when not logged in (reads are open). */
+  async ticket(scope = "ws") {
     if (!this.token) return null;
-    const r = await this.post("auth/ticket");
+    const r = await this.post("auth/ticket", { scope });
     return r.ticket;
   }
 

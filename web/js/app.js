@@ -452,7 +452,7 @@ async function startStream(side) {
   const img = $(`#cam-${side}`);
   let ticket = null;
   try {
-    ticket = await api.ticket();
+    ticket = await api.ticket(`cameras/${side}/stream`);
   } catch (err) {
     if (!(err instanceof ApiError && err.status === 401)) {
       streamRetry[side] = setTimeout(() => startStream(side), 2000);
