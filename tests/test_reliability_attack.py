@@ -45,7 +45,8 @@ ATTACK = {"idle": 1000, "watchers": 500, "batchers": 8, "batch": 4000, "reopen_s
           "ramp_s": 4.0, "max_s": 240.0,
           **json.loads(os.environ.get("GRASPD_ATTACK", "{}"))}  # fmt: skip
 """The attack; ``GRASPD_ATTACK`` (JSON) changes parts of it, to measure one at a time."""
-RUNS = 20
+RUNS = 100
+"""Enough for a p99 that is not simply the worst run."""
 STOP_TIMEOUT_S = 10.0
 BUDGET_S = 90.0
 """The measuring stops after this long, whatever it has (the unmodified daemon is slow)."""
@@ -68,7 +69,7 @@ class StopWatch(threading.Thread):
             if not emulators_moving(self.rig):
                 self.stopped_at = time.perf_counter()
                 return
-            time.sleep(0.0002)
+            time.sleep(0.001)  # 1 ms resolution; a busier poll takes the GIL from the loop
 
 
 def post_stop(base: str, reason: str) -> tuple[int | None, float]:
@@ -87,6 +88,15 @@ def post_stop(base: str, reason: str) -> tuple[int | None, float]:
     return status, time.perf_counter()
 
 
+async def tick(late_ms: list[float], period_s: float = 0.010) -> None:
+    """How late a 10 ms sleep on the daemon's loop wakes: the loop's own responsiveness."""
+    loop = asyncio.get_running_loop()
+    while True:
+        t = loop.time()
+        await asyncio.sleep(period_s)
+        late_ms.append((loop.time() - t - period_s) * 1000)
+
+
 def open_fds() -> int:
     try:
         return len(os.listdir("/proc/self/fd"))
@@ -100,6 +110,8 @@ async def test_estop_latency_under_attack() -> None:
     async with daemon(rig_config(1.0), vergence=False) as (sup, ctl):
         rig = sup.rig
         assert rig is not None
+        # The limit the daemon starts under (it raises the soft one itself, as graspd would).
+        resource.setrlimit(resource.RLIMIT_NOFILE, (min(FD_SOFT_LIMIT, hard), hard))
         runner, base = await serve_api(sup, ctl, TOKEN)
         loop = asyncio.get_running_loop()
         proc: subprocess.Popen[str] | None = None
@@ -108,7 +120,6 @@ async def test_estop_latency_under_attack() -> None:
         failed = 0
         fds_max = 0
         runs = 0
-        resource.setrlimit(resource.RLIMIT_NOFILE, (min(FD_SOFT_LIMIT, hard), hard))
         try:
             url = urlsplit(base)
             proc = subprocess.Popen(
@@ -120,6 +131,8 @@ async def test_estop_latency_under_attack() -> None:
             line = await loop.run_in_executor(None, proc.stdout.readline)
             assert line.startswith("ready"), (line, proc.stderr.read() if proc.stderr else "")
             d: Any = sup.devices
+            late_ms: list[float] = []
+            ticker = asyncio.create_task(tick(late_ms))
             began = time.monotonic()
             while len(reply_s) + failed < RUNS and time.monotonic() - began < BUDGET_S:
                 runs += 1
@@ -153,6 +166,7 @@ async def test_estop_latency_under_attack() -> None:
                     await sup.reset()
                 with contextlib.suppress(AssertionError):
                     await ready(sup, 20)
+            ticker.cancel()
             proc.stdin.write("stop\n")
             proc.stdin.flush()
             out, err = await loop.run_in_executor(None, proc.communicate, None, 30)
@@ -173,10 +187,13 @@ async def test_estop_latency_under_attack() -> None:
             "max_ms": round(max(stop_s) * 1000, 1) if stop_s else None,
             "reply_p50_ms": round(percentile(reply_s, 50) * 1000, 1) if reply_s else None,
             "reply_p99_ms": round(percentile(reply_s, 99) * 1000, 1) if reply_s else None,
+            "loop_late_p50_ms": round(percentile(late_ms, 50), 1),
+            "loop_late_p99_ms": round(percentile(late_ms, 99), 1),
             "daemon_fds_max": fds_max,
             **{f"attacker_{k}": v for k, v in stats.items()},
         }
         record("attack", row)
+        print("halts_ms", [round(s * 1000) for s in stop_s])
         print(json.dumps(row, indent=1))
         assert failed == 0, row
         assert len(stop_s) >= RUNS // 2, row

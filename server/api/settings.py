@@ -43,8 +43,9 @@ class ApiSettings:
     max_websockets: int = 100
     """Websockets open at once; ``websocket_reserve`` of them only for token sessions."""
     websocket_reserve: int = 16
-    max_connections: int = 512
-    """TCP connections held at once; beyond it the oldest idle one is closed."""
+    max_connections: int = 2048
+    """TCP connections held at once; beyond it the oldest idle one is closed (kept under
+    the descriptor limit)."""
     header_timeout_s: float = 10.0
     """A connection that has not sent a whole request within this is closed (also the
     keep-alive time between requests)."""

@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import random
 
 from aiohttp import WSMsgType, web
 
@@ -31,6 +32,8 @@ MAX_IN_FLIGHT = 32
 MAX_MESSAGE_BYTES = 64 * 1024
 """A longer message closes the connection (1009): a full batch of requests fits in it."""
 JSONRPC = web.AppKey("jsonrpc", JsonRpc)
+REFUSAL_DELAY_S = 3.0
+MAX_REFUSING = 1000
 
 
 async def ws_handler(request: web.Request) -> web.StreamResponse:
@@ -42,6 +45,7 @@ async def ws_handler(request: web.Request) -> web.StreamResponse:
         raise unauthorized("this daemon needs a token or a ticket for the websocket")
     room = settings.max_websockets - (0 if authed else settings.websocket_reserve)
     if len(api.telemetry.clients) >= room:
+        await _slow_refusal()
         raise ApiError(503, "too_many_websockets", f"{room} websockets are open; try later")
     ws = web.WebSocketResponse(
         heartbeat=api.settings.heartbeat_s, max_msg_size=MAX_MESSAGE_BYTES, compress=False
@@ -78,6 +82,24 @@ async def ws_handler(request: web.Request) -> web.StreamResponse:
             "event=ws_closed peer=%s code=%s dropped=%s", client.peer, ws.close_code, client.dropped
         )
     return ws
+
+
+_refusing = 0
+
+
+async def _slow_refusal() -> None:
+    """Wait before saying no to a client over the cap: a flood of clients that try again at
+    once would otherwise cost the loop a request each, over and over. At most
+    ``MAX_REFUSING`` wait at a time (each holds a connection); the rest hear at once."""
+    global _refusing
+    if _refusing >= MAX_REFUSING:
+        return
+    _refusing += 1
+    try:
+        # Spread, so that clients refused together are not answered all in one loop turn.
+        await asyncio.sleep(REFUSAL_DELAY_S * random.uniform(0.5, 1.5))
+    finally:
+        _refusing -= 1
 
 
 async def _serve(rpc: JsonRpc, client: Client, text: str) -> None:

@@ -56,8 +56,9 @@ class ServerConfig:
     allowed_hosts: list[str] = field(default_factory=list)
     """Host names the API answers to besides loopback names and IP addresses (DNS
     rebinding: a page's own name pointed at this host is refused)."""
-    max_connections: int = 512
-    """TCP connections held at once (keep it well under the process's descriptor limit)."""
+    max_connections: int = 2048
+    """TCP connections held at once; beyond, the one idle longest is closed (the daemon
+    raises its soft descriptor limit for them, or holds fewer)."""
     max_websockets: int = 100
     """Websockets open at once (16 of them kept for sessions with the token)."""
 
