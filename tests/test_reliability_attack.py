@@ -189,6 +189,7 @@ async def test_estop_latency_under_attack() -> None:
             "reply_p99_ms": round(percentile(reply_s, 99) * 1000, 1) if reply_s else None,
             "loop_late_p50_ms": round(percentile(late_ms, 50), 1),
             "loop_late_p99_ms": round(percentile(late_ms, 99), 1),
+            "loop_late_max_ms": round(max(late_ms), 1),  # a stall of seconds is one tick
             "daemon_fds_max": fds_max,
             **{f"attacker_{k}": v for k, v in stats.items()},
         }

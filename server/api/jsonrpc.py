@@ -87,12 +87,14 @@ class JsonRpc:
                     413, "batch_too_large",
                 )  # fmt: skip
                 return dumps(too_many), after
-            replies = []
+            texts = []
             for m in message:
-                replies.append(await self._one(m, authed, client, after))
+                reply = await self._one(m, authed, client, after)
+                if reply is not None:
+                    # Each reply serialised on its own: 64 states at once held the loop.
+                    texts.append(dumps(reply))
                 await asyncio.sleep(0)  # the loop's other work between the requests
-            kept = [r for r in replies if r is not None]
-            return (dumps(kept) if kept else None), after
+            return ("[" + ",".join(texts) + "]" if texts else None), after
         reply = await self._one(message, authed, client, after)
         return (dumps(reply) if reply is not None else None), after
 

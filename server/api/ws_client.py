@@ -21,6 +21,12 @@ from server.api.settings import ApiSettings
 log = logging.getLogger("graspd.api.ws")
 
 SLOW_CLIENT = WSCloseCode.POLICY_VIOLATION
+MAX_QUEUED_BYTES = 4 * 1024 * 1024
+"""Text waiting for one client before a pushed message drops it. Replies wait until less
+than ``REPLY_ROOM_BYTES`` waits. Counted in bytes as well as in messages: a batch's reply
+can be hundreds of KB, and clients that send batches without reading would otherwise park
+hundreds of MB in the daemon (and its collector with them)."""
+REPLY_ROOM_BYTES = 1024 * 1024
 
 
 @dataclass
@@ -55,22 +61,27 @@ class Client:
         self.dropped: str | None = None
         self._settings = settings
         self._queue: asyncio.Queue[str] = asyncio.Queue(settings.client_queue)
+        self._queued_bytes = 0
         self._reply_room = max(1, settings.client_queue // 2)
         self._room = asyncio.Event()
         self._room.set()
         self._writer = asyncio.create_task(self._write(), name=f"ws-writer-{self.peer}")
         self._closer: asyncio.Task[None] | None = None
 
-    def send(self, text: str) -> bool:
-        """Queue a pushed message, never waiting: a full queue drops the client (False)."""
+    def send(self, text: str, *, reply: bool = False) -> bool:
+        """Queue a pushed message, never waiting: a full queue drops the client (False).
+        ``reply``: one that waited for room (``reply``), not held to the byte limit."""
         if self.dropped is not None:
             return False
         try:
+            if not reply and self._queued_bytes + len(text) > MAX_QUEUED_BYTES:
+                raise asyncio.QueueFull
             self._queue.put_nowait(text)
         except asyncio.QueueFull:
             log.warning("event=ws_dropped peer=%s reason=slow", self.peer)
             self.drop(SLOW_CLIENT, "too slow: the message queue is full")
             return False
+        self._queued_bytes += len(text)
         self._update_room()
         return True
 
@@ -81,13 +92,16 @@ class Client:
         other half of the queue stays free for telemetry, so a burst of requests from a
         client that does read is never mistaken for a client that does not.
         """
-        while self.dropped is None and self._queue.qsize() >= self._reply_room:
+        while self.dropped is None and self._full_for_replies():
             self._room.clear()
             await self._room.wait()
-        self.send(text)
+        self.send(text, reply=True)
+
+    def _full_for_replies(self) -> bool:
+        return self._queue.qsize() >= self._reply_room or self._queued_bytes >= REPLY_ROOM_BYTES
 
     def _update_room(self) -> None:
-        if self._queue.qsize() < self._reply_room:
+        if not self._full_for_replies():
             self._room.set()
 
     def send_message(self, message: Message) -> bool:
@@ -96,6 +110,7 @@ class Client:
     async def _write(self) -> None:
         while True:
             text = await self._queue.get()
+            self._queued_bytes -= len(text)
             self._update_room()
             try:
                 await self.ws.send_str(text)
