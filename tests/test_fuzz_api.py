@@ -103,7 +103,9 @@ def _fuzz_operation(
         ctype = response.headers.get("content-type", [""])[0]
         assert ctype.startswith(("application/json", "image/jpeg")), (op.label, ctype)
         if not headers and op.method.upper() != "GET":
-            assert response.status_code in (401, 404), (op.label, response.status_code)
+            # 429: the generated Authorization headers are wrong credentials, and after ten
+            # of them the peer is refused outright (still a refusal).
+            assert response.status_code in (401, 404, 429), (op.label, response.status_code)
 
     return call
 
