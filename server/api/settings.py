@@ -40,9 +40,9 @@ class ApiSettings:
     """Requests one JSON-RPC batch may hold; a longer one is refused whole."""
     max_rpc_in_flight: int = 64
     """JSON-RPC requests being worked on at once over all websockets (stops excepted)."""
-    max_websockets: int = 100
+    max_websockets: int = 64
     """Websockets open at once; ``websocket_reserve`` of them only for token sessions."""
-    websocket_reserve: int = 16
+    websocket_reserve: int = 8
     max_connections: int = 2048
     """TCP connections held at once; beyond it the oldest idle one is closed (kept under
     the descriptor limit)."""

@@ -59,8 +59,8 @@ class ServerConfig:
     max_connections: int = 2048
     """TCP connections held at once; beyond, the one idle longest is closed (the daemon
     raises its soft descriptor limit for them, or holds fewer)."""
-    max_websockets: int = 100
-    """Websockets open at once (16 of them kept for sessions with the token)."""
+    max_websockets: int = 64
+    """Websockets open at once (8 of them kept for sessions with the token)."""
 
 
 @dataclass
