@@ -11,17 +11,17 @@ import time
 from collections.abc import AsyncIterator
 from typing import Any
 
+import api_support
 import pytest
-import test_api_support
 from aiohttp import ClientSession, WSMsgType, WSServerHandshakeError
-from test_api_support import AUTH, TOKEN, reply_to, settings
+from api_support import AUTH, TOKEN, reply_to, settings
 
 from server.api import listen
 from server.api.app import make_app
 
-make_client_fixture = test_api_support.make_client_fixture
-rig_fixture = test_api_support.rig_fixture
-api_fixture = test_api_support.api_fixture
+make_client_fixture = api_support.make_client_fixture
+rig_fixture = api_support.rig_fixture
+api_fixture = api_support.api_fixture
 
 
 def assert_json_error(status: int, body: Any, code: str | None = None) -> None:

@@ -14,18 +14,20 @@ import subprocess
 import sys
 from pathlib import Path
 
+import api_support
 import pytest
-import test_api_support
 from aiohttp import WSServerHandshakeError
+from api_support import AUTH, reply_to
 from rig_support import embedded_daemon, fast_config
-from test_api_support import AUTH, reply_to
 
+from server import logs
 from server.api.auth import MIN_TOKEN_BITS, token_bits
 from server.api.registry import MAX_TEXT
-from server.daemon import logs
 
-make_client_fixture = test_api_support.make_client_fixture
-rig_fixture = test_api_support.rig_fixture
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
+
+make_client_fixture = api_support.make_client_fixture
+rig_fixture = api_support.rig_fixture
 
 ROOT = Path(__file__).resolve().parents[1]
 SECRET = "hunter2-s3cret"

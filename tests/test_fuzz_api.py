@@ -247,6 +247,11 @@ def test_websocket_fuzz(api: Api) -> None:
                 '{"jsonrpc": "2.0", "id": 1, "method": "state.get", "params": {"x": "' + big + '"}}'
             )
             msg = await sock.ws.receive(timeout=10)
+            while msg.type == aiohttp.WSMsgType.TEXT:
+                # A reply to an earlier batch: each message is served by a task of its own
+                # and a batch yields between its requests, so it may come after the
+                # sentinel's.
+                msg = await sock.ws.receive(timeout=10)
             assert msg.type in (aiohttp.WSMsgType.CLOSE, aiohttp.WSMsgType.CLOSED), msg
             code = sock.ws.close_code
             await sock.connect()

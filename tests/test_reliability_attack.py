@@ -29,7 +29,8 @@ from urllib.parse import urlsplit
 
 import pytest
 from attack_support import ATTACKER
-from test_reliability_support import (
+from conftest import until
+from reliability_support import (
     daemon,
     emulators_moving,
     percentile,
@@ -37,8 +38,9 @@ from test_reliability_support import (
     record,
     rig_config,
     serve_api,
-    until,
 )
+
+pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
 
 TOKEN = "reliability-token"
 ATTACK = {"idle": 1000, "watchers": 500, "batchers": 8, "batch": 4000, "reopen_s": 0.2,

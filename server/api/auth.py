@@ -21,7 +21,7 @@ from collections import OrderedDict, deque
 from aiohttp import web
 
 from server.api.errors import ApiError, unauthorized
-from server.daemon.logs import quote
+from server.logs import quote
 
 log = logging.getLogger("graspd.api.auth")
 
