@@ -255,6 +255,10 @@ async def _run_daemon(config: DaemonConfig) -> int:
             viz = VizService(supervisor, control, viz_host, config.viz.port)
             await viz.start()
             components.append(viz)
+            if viz.port is not None:
+                # viser moves to the next free port when the asked one is taken: GET config
+                # (and with it the dashboard's 3-D tab) must name the port it is on.
+                config.viz.port = viz.port
         if config.recording.directory:
             from server.recording import Recorder
 

@@ -240,3 +240,23 @@ def test_serve_refuses_a_bad_time_scale(tmp_path) -> None:
     proc = _serve(tmp_path, "--time-scale", "-1")
     _, stderr = proc.communicate(timeout=30)
     assert proc.returncode == 2 and "--time-scale" in stderr
+
+
+def test_config_names_the_port_viser_bound_when_the_asked_one_is_taken(tmp_path) -> None:
+    port = _free_port()
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        viz_port = taken.getsockname()[1]
+        proc = _serve(tmp_path, "--port", str(port), "--viz-port", str(viz_port))
+        try:
+            _until_up(proc, port)
+            with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/v1/config", timeout=5) as r:
+                bound = json.loads(r.read())["viz"]["port"]
+            assert bound != viz_port
+            # ... and the 3-D view is there, where the dashboard will look for it.
+            with urllib.request.urlopen(f"http://127.0.0.1:{bound}/", timeout=5) as r:
+                assert r.status == 200
+        finally:
+            proc.send_signal(signal.SIGTERM)
+            proc.communicate(timeout=30)

@@ -340,6 +340,26 @@ def test_a_grasp_from_the_page_completes_and_is_plotted(browser: Browser, daemon
     assert browser.errors == []
 
 
+def test_a_login_after_a_grasp_shows_no_error(browser: Browser, daemon: Daemon) -> None:
+    """Login, grasp, logout, login: no console error and no error toast (the config used to
+    be written into a reason line that the grasp's outcome had replaced)."""
+    page = browser.page
+    until(lambda: ready(daemon), 20, "the rig ready")
+    started = daemon.post("grasp", {"method": "lsq"})
+    until(lambda: daemon.get(f"grasp/{started['id']}")["state"] == "done", 40, "the grasp done")
+    page.wait_for_selector("#grasp-outcome:not(.running):not(.idle)", timeout=10000)
+    page.click("#logout")
+    page.wait_for_selector("#login-open:not(.hidden)")
+    page.click("#login-open")
+    page.fill("#login-token", TOKEN)
+    page.click("#login-submit")
+    page.wait_for_selector("#who.authed")
+    page.wait_for_selector("#link.ok")
+    page.wait_for_timeout(1000)  # the config is read again after the login
+    assert page.query_selector_all("#toasts .toast.error") == []
+    assert browser.errors == []
+
+
 def test_the_dashboard_screenshot(browser: Browser, daemon: Daemon, tmp_path: Path) -> None:
     shot = Path(os.environ.get(SCREENSHOT_ENV) or tmp_path / "dashboard.png")
     page = browser.page
@@ -460,7 +480,9 @@ def test_the_estop_halts_a_moving_arm_within_200_ms(browser: Browser, daemon: Da
     assert "button" in daemon.get("state")["estop"]["reason"]
     # Cut short, not finished: far from its target, and the move says why.
     assert math.dist(final[:2], (x, y)) > 50.0
-    assert outcome and outcome[0][0] >= 400, outcome
+    status, body = outcome[0]
+    assert status == 200 and body["interrupted"] is True, outcome
+    assert math.dist(final[:2], (body["reached"]["x_mm"], body["reached"]["y_mm"])) < 5.0
 
     # The page shows the latch, and its Reset clears it.
     page.wait_for_selector("#banner:not(.hidden)")

@@ -134,6 +134,7 @@ function render() {
   const control = rig.control || {};
   $("#mode").classList.toggle("hidden", !rig.simulated);
   $("#sim-tab").classList.toggle("hidden", !rig.simulated);
+  for (const el of document.querySelectorAll(".sim-only")) el.hidden = !rig.simulated;
 
   const homing = control.homing || Object.values(devices).some((d) => d.state === "homing");
   if (estop.latched) pill($("#readiness"), "bad", "E-STOP LATCHED");
@@ -328,6 +329,8 @@ function renderGrasp() {
   if (!g) {
     badge.className = "outcome idle";
     badge.textContent = "idle";
+    reason.className = "reason muted";
+    reason.textContent = `Distance to the reference point per axis (tolerance ±${tolerance} mm)`;
   } else if (g.outcome) {
     badge.className = `outcome ${g.outcome}`;
     badge.textContent = g.outcome.replace("_", " ");
@@ -906,7 +909,9 @@ async function loadConfig() {
   try {
     config = await api.get("config");
     tolerance = config.control?.tolerance_mm ?? 1.0;
-    $("#tol").textContent = String(tolerance);
+    // The reason line holds the tolerance only while no grasp has said anything there.
+    const tol = $("#tol");
+    if (tol) tol.textContent = String(tolerance);
     if (plots) plots.tolerance = tolerance;
     const method = config.control?.grasp_method;
     if (method && [...$("#method").options].some((o) => o.value === method)) $("#method").value = method;
