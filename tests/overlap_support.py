@@ -25,19 +25,14 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from reliability_support import TxRecorder, is_motion
+from reliability_support import JAW_MM, PAN, STAND_STEPS, TILT, TxRecorder, is_motion
 
 from server.daemon.supervisor import Supervisor
 from server.devices.arm.kinematics import ArmGeometry, Workspace, in_workspace
 from server.devices.events import DeviceState, StateEvent
 
-# RIG.md's limits, not what the drivers learnt: the check must not trust the code it checks.
-PAN = (-3090, 3090)
-TILT = (-907, 604)
-STAND_STEPS = (31500, 31500, 80000)
 GEOMETRY = ArmGeometry()
 WORKSPACE = Workspace()
-JAW_MM = (0.0, 32.0)
 
 _PTU = re.compile(rb"^\s*(PP|TP|PO|TO)([-+]?\d+)", re.IGNORECASE)
 _ISEL = re.compile(rb"^@0([AM])([-+\d,]+)\r$")

@@ -41,6 +41,15 @@ from server.daemon.supervisor import Supervisor
 from server.devices.events import DeviceState
 
 T = TypeVar("T")
+
+# docs/rig.md's limits, not what the drivers learnt: a check must not trust the code it checks.
+PAN = (-3090, 3090)
+"""Pan positions, PN..PX."""
+TILT = (-907, 604)
+"""Tilt positions, TN..TX."""
+STAND_STEPS = (31500, 31500, 80000)
+"""Each stand axis's travel in steps (315, 315 and 800 mm)."""
+JAW_MM = (0.0, 32.0)
 SERIAL = ("ptu_left", "ptu_right", "stand", "arm")
 CAMERAS = ("camera_left", "camera_right")
 MOVERS = SERIAL

@@ -25,7 +25,11 @@ from conftest import until
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from reliability_support import (
+    JAW_MM,
     MOVERS,
+    PAN,
+    STAND_STEPS,
+    TILT,
     BackgroundDaemon,
     TxRecorder,
     any_moving,
@@ -55,13 +59,8 @@ pytestmark = pytest.mark.slow  # `make test-fast` leaves this file out
 TOKEN = "reliability-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
-# RIG.md's limits, not what the drivers learnt: the check must not trust the code it checks.
-PAN = (-3090, 3090)
-TILT = (-907, 604)
-STAND_STEPS = (31500, 31500, 80000)
 GEOMETRY = ArmGeometry()
 WORKSPACE = Workspace()
-JAW_MM = (0.0, 32.0)
 
 _PTU = re.compile(rb"^(PP|TP)([-+]?\d+) $")
 _ISEL = re.compile(rb"^@0([AM])([-+\d,]+)\r$")
