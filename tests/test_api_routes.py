@@ -99,7 +99,7 @@ async def test_sim_controls(call, rig) -> None:
     assert sup.rig is not None
     status, body = await call("sim.object", {"x": 280.0, "y": 10.0, "z": 40.0, "shape": "box"})
     assert status == 200 and body["object"]["shape"] == "box"
-    assert sup.rig.truth()["object"]["base_mm"] == [280.0, 10.0, 40.0]
+    assert sup.rig.truth().objects[0].base_mm == (280.0, 10.0, 40.0)
     status, body = await call("sim.stand", {"yaw_deg": 1.0})
     assert status == 200 and body["stand"]["yaw_rad"] == pytest.approx(0.01745, abs=1e-4)
     status, body = await call("sim.bump", {"side": "left", "pan_deg": 0.5})

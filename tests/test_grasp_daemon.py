@@ -36,9 +36,9 @@ async def test_grasp_succeeds_and_the_object_is_held(daemon, method: str) -> Non
     assert 1 <= len(record.repetitions) <= 30
     assert record.repetitions[-1]["reached"]
     # The scorer's view (truth): the object really is in the jaws, lifted off its post.
-    truth = sup.rig.truth()["object"]
-    assert truth["held"] and not truth["knocked"]
-    assert truth["base_mm"][2] > 40.0 + 30.0
+    truth = sup.rig.truth().target
+    assert truth is not None and truth.held
+    assert truth.base_mm[2] > 40.0 + 30.0
 
 
 async def test_grasp_refused_while_estopped(daemon) -> None:
@@ -83,7 +83,7 @@ async def test_the_gripper_is_searched_for_when_out_of_view(daemon) -> None:
     record = ctl.start_grasp()
     await asyncio.wait_for(ctl.wait(record.id), 60)
     assert record.outcome == Outcome.SUCCEEDED, record.reason
-    assert sup.rig.truth()["object"]["held"]
+    assert sup.rig.truth().objects[0].held
 
 
 async def test_the_next_grasp_starts_its_search_where_the_gripper_was_last_seen(

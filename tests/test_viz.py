@@ -182,10 +182,10 @@ async def test_object_planes_pass_through_the_gripper_across_each_axis(daemon) -
     truth = sup.rig.truth()
     view = truth_view(truth, (768, 576))
     nodes = truth_layer(view)
-    p = np.array(truth["gripper"]["position_mm"]) / 1000
+    p = np.array(truth.gripper.position_mm) / 1000
     for side in ("left", "right"):
-        cam = truth["cameras"][side]
-        c, d = np.array(cam["centre_mm"]) / 1000, np.array(cam["optical_axis"])
+        cam = truth.cameras[side]
+        c, d = np.array(cam.centre_mm) / 1000, np.array(cam.optical_axis)
         corners = np.array(nodes[f"/truth/cameras/{side}/plane"].corners_m)  # type: ignore[union-attr]
         assert np.allclose((corners - p) @ d, 0.0, atol=1e-6)  # Π ⟂ axis, through P
         centre = corners.mean(axis=0)

@@ -48,7 +48,7 @@ def fault_states(ctx: Context) -> dict[str, Any]:
 async def place_object(ctx: Context, params: dict[str, Any]) -> Any:
     rig = ctx.api.rig()
     rig.place_object(params["x"], params["y"], params["z"], params.get("shape", "cylinder"))
-    return {"object": rig.truth()["object"]}
+    return {"object": rig.truth().as_dict()["object"]}
 
 
 async def move_stand(ctx: Context, params: dict[str, Any]) -> Any:
@@ -58,15 +58,15 @@ async def move_stand(ctx: Context, params: dict[str, Any]) -> Any:
         rig.move_stand(**{k: params.get(k) for k in STAND_POSE})
     for axis, key in enumerate(STAND_AXES):
         if key in params:
-            rig.stand.displace_to(axis, params[key])
-    return {"stand": rig.truth()["stand"]}
+            rig.displace_carriage(axis, params[key])
+    return {"stand": rig.truth().as_dict()["stand"]}
 
 
 async def bump_ptu(ctx: Context, params: dict[str, Any]) -> Any:
     rig = ctx.api.rig()
     side = params["side"]
     rig.bump_ptu(side, params.get("pan_deg", 0.0), params.get("tilt_deg", 0.0))
-    pan, tilt = rig.truth()["ptu"][side]
+    pan, tilt = rig.truth().ptu[side]
     return {"ptu": {"side": side, "pan_deg": math.degrees(pan), "tilt_deg": math.degrees(tilt)}}
 
 
@@ -89,7 +89,7 @@ async def clear_faults(ctx: Context, params: dict[str, Any]) -> Any:
 
 
 async def truth(ctx: Context, params: dict[str, Any]) -> Any:
-    return ctx.api.rig().truth()
+    return ctx.api.rig().truth().as_dict()
 
 
 ENDPOINTS = [

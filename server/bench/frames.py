@@ -94,7 +94,7 @@ def _scene(spec: TrialSpec) -> Scene:
     # the image border (the grasp loop searches then), and the bench wants them whole.
     p = o + 0.6 * (np.array(spec.gripper_start_mm) - o)
     asyncio.run(_command(rig, [b"NT\r", _mp(p), b"GW 32\r"]))
-    rig.aim_cameras()
+    rig.initialize()
     return Scene(spec, rig, p)
 
 

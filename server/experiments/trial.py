@@ -25,8 +25,10 @@ from server.devices.stand.base import StandBase
 from server.experiments.scenario import ProtocolConfig, TrialSpec
 from server.sim.oracle import OracleEstimator
 from server.sim.rig import SimRig
+from server.sim.task import DISTURBANCES
+from server.sim.truth import Truth
 
-DISTURBANCES = ("stand_moved", "stand_height", "baseline", "ptu_bumped", "object_moved")
+__all__ = ["DISTURBANCES", "TrialResult", "make_rig", "reference_point", "run_trial"]
 
 
 @dataclass
@@ -67,35 +69,12 @@ def make_rig(spec: TrialSpec) -> SimRig:
     )
 
 
-def reference_point(truth: dict[str, Any], d_x_mm: float) -> np.ndarray:
+def reference_point(truth: Truth, d_x_mm: float) -> np.ndarray:
     """D_x before the object's true centre of gravity, toward the base (RIG.md)."""
-    o = np.array(truth["object"]["centroid_mm"])
+    assert truth.target is not None
+    o = np.array(truth.target.centroid_mm)
     u = np.array([o[0], o[1], 0.0]) / math.hypot(o[0], o[1])
     return np.asarray(o - d_x_mm * u)
-
-
-def disturb(rig: SimRig, kind: str, rng: np.random.Generator) -> None:
-    """Change the rig in the middle of an approach, without telling the controller."""
-    sign = rng.choice([-1.0, 1.0])
-    if kind == "stand_moved":
-        st = rig.world.head.stand
-        rig.move_stand(x_mm=st.x_mm + sign * 30.0, y_mm=st.y_mm + rng.uniform(-30, 30))
-    elif kind == "stand_height":
-        st = rig.world.head.stand
-        rig.move_stand(base_height_mm=st.base_height_mm + sign * 40.0)
-    elif kind == "baseline":
-        axis = int(rng.integers(0, 2))
-        now = rig.stand.axes_mm()[axis]
-        rig.stand.displace_to(axis, float(np.clip(now + sign * 40.0, 0.0, 315.0)))
-    elif kind == "ptu_bumped":
-        side = "left" if rng.random() < 0.5 else "right"
-        rig.bump_ptu(side, sign * 3.0, rng.choice([-1.0, 1.0]) * 2.0)
-    elif kind == "object_moved":
-        base = rig.world.objects[0].position
-        a = rng.uniform(0, 2 * math.pi)
-        rig.place_object(base[0] + 15 * math.cos(a), base[1] + 15 * math.sin(a), base[2])
-    else:
-        raise ValueError(f"unknown disturbance {kind!r}; expected one of {DISTURBANCES}")
 
 
 async def _ready(sup: Supervisor, timeout: float = 30.0) -> None:
@@ -161,21 +140,20 @@ async def _run_trial(
     ctl = ControlService(sup)
     ctl.install()
     curve: list[list[float]] = []
-    at_loop_end: dict[str, Any] = {}
-    rng = np.random.default_rng(spec.seed + 7)
+    at_loop_end: dict[str, Truth] = {}
 
     def scorer(kind: str, data: dict[str, Any]) -> None:
         if kind == "grasp_repetition":
             truth = rig.truth()
             ref = reference_point(truth, protocol.d_x_mm)
-            p = np.array(truth["gripper"]["position_mm"])
+            p = np.array(truth.gripper.position_mm)
             curve.append(np.abs(ref - p).tolist())
             at_loop_end["truth"] = truth
             # In the middle of the approach: never once the loop has stopped (the grasp that
             # follows is blind by design, as in the paper).
             mid = data["repetition"] == protocol.disturb_at_repetition and not data["reached"]
             if disturbance and mid:
-                disturb(rig, disturbance, rng)
+                rig.disturb(disturbance)
         elif kind == "grasp_ballistic":
             at_loop_end["truth"] = rig.truth()
 
@@ -188,7 +166,7 @@ async def _run_trial(
         left, right, height = spec.stand_axes_mm
         stand, arm = sup.device(names.STAND, StandBase), sup.device(names.ARM, ArmBase)
         await stand.move_to(left_mm=left, right_mm=right, height_mm=height)
-        rig.aim_cameras()
+        rig.initialize()
         await arm.move_to(*spec.gripper_start_mm)
         estimator = OracleEstimator(rig) if method == "oracle" else None
         record = ctl.start_grasp(None if estimator else method, estimator=estimator)
@@ -200,10 +178,10 @@ async def _run_trial(
     error = error_xyz = None
     if truth_end is not None:
         ref = reference_point(truth_end, protocol.d_x_mm)
-        diff = ref - np.array(truth_end["gripper"]["position_mm"])
+        diff = ref - np.array(truth_end.gripper.position_mm)
         error, error_xyz = float(np.linalg.norm(diff)), diff.tolist()
-    final = rig.truth()["object"]
-    held = bool(final["held"]) and final["base_mm"][2] > spec.object_base_mm[2] + 10.0
+    final = rig.truth().target
+    held = final is not None and final.held and final.base_mm[2] > spec.object_base_mm[2] + 10.0
     return TrialResult(
         index=spec.index,
         seed=spec.seed,

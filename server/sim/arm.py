@@ -70,7 +70,7 @@ class KinematicErrors:
     """True joint angle minus the angle the encoder count stands for, per joint."""
 
     @classmethod
-    def sample(cls, seed: int, scale: float = 1.0) -> KinematicErrors:
+    def sample(cls, seed: int | np.random.SeedSequence, scale: float = 1.0) -> KinematicErrors:
         rng = np.random.default_rng(seed)
         links = rng.uniform(-LINK_ERROR_MM, LINK_ERROR_MM, 4) * scale
         zeros = rng.uniform(-ZERO_OFFSET_ERROR_RAD, ZERO_OFFSET_ERROR_RAD, 5) * scale
@@ -86,7 +86,7 @@ class ArmTruth:
     def __init__(
         self,
         nominal: ArmGeometry,
-        seed: int = 0,
+        seed: int | np.random.SeedSequence = 0,
         kin_error_scale: float = 1.0,
         quantise: bool = True,
         step_rad: float = ENCODER_STEP_RAD,

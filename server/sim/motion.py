@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-from server.sim.clock import SimClock
+if TYPE_CHECKING:
+    from server.sim.backend import Backend
+    from server.sim.clock import SimClock
 
 
 @dataclass
@@ -16,7 +19,7 @@ class Trapezoid:
     target: float
     speed: float
     accel: float
-    t0: float  # wall instant the move began
+    t0: float  # device instant the move began
 
     def duration(self) -> float:
         """Device seconds the move takes."""
@@ -29,6 +32,10 @@ class Trapezoid:
         if 2 * d_acc >= dist:  # triangular profile
             return 2 * math.sqrt(dist / a)
         return 2 * t_acc + (dist - 2 * d_acc) / self.speed
+
+    def end(self) -> float:
+        """Device instant the move ends."""
+        return self.t0 + self.duration()
 
     def position_at(self, t: float) -> float:
         """Position ``t`` device seconds after the start."""
@@ -51,40 +58,67 @@ class Trapezoid:
         return self.start + sign * s
 
 
-class Axis:
-    """A motor axis whose position is a function of device time."""
+@dataclass(frozen=True)
+class Move:
+    """One axis's part of a move that starts on several axes at the same instant."""
 
-    def __init__(self, clock: SimClock, position: float = 0.0) -> None:
-        self.clock = clock
-        self._move = Trapezoid(position, position, 0.0, 0.0, clock.now())
+    axis: Axis
+    target: float
+    speed: float
+    accel: float = 0.0
+
+
+class Axis:
+    """One actuated degree of freedom of the world, as a device's controller commands it.
+
+    The backend that made it owns it: the commanded move lives here, in the backend's device
+    time, and ``position`` is where the backend has the joint (for a kinematic joint the
+    commanded profile; a physical one, a jaw, may stop short of it on an object).
+    """
+
+    def __init__(self, backend: Backend, name: str, position: float = 0.0) -> None:
+        self.backend = backend
+        self.name = name
+        self.move = Trapezoid(position, position, 0.0, 0.0, 0.0)
+
+    @property
+    def clock(self) -> SimClock:
+        return self.backend.clock
+
+    def commanded(self, t: float) -> float:
+        """The commanded position at device instant ``t``."""
+        m = self.move
+        return m.position_at(max(0.0, t - m.t0))
 
     def position(self) -> float:
-        m = self._move
-        return m.position_at(self.clock.device_elapsed(m.t0))
+        return self.backend.position(self)
 
     def target(self) -> float:
-        return self._move.target
+        return self.move.target
 
     def moving(self) -> bool:
-        m = self._move
-        return self.clock.device_elapsed(m.t0) < m.duration()
+        return self.remaining() > 0
 
     def remaining(self) -> float:
         """Device seconds until the current move ends."""
-        m = self._move
-        return max(0.0, m.duration() - self.clock.device_elapsed(m.t0))
+        return max(0.0, self.move.end() - self.backend.now())
+
+    def velocity(self) -> float:
+        """Commanded speed now (units/s), from the profile around now."""
+        t, h = self.backend.now(), 1e-3
+        t0 = max(self.move.t0, t - h)
+        return (self.commanded(t + h) - self.commanded(t0)) / (t + h - t0)
 
     def move_to(self, target: float, speed: float, accel: float = 0.0) -> None:
-        self._move = Trapezoid(self.position(), target, speed, accel, self.clock.now())
+        self.backend.move([Move(self, target, speed, accel)])
 
     def halt(self) -> None:
         """Stop where the axis is now (an instantaneous stop, as a halt command does)."""
-        p = self.position()
-        self._move = Trapezoid(p, p, 0.0, 0.0, self.clock.now())
+        self.backend.hold(self)
 
     def set_position(self, position: float) -> None:
         """Teleport (used by resets and by the simulator's disturbances)."""
-        self._move = Trapezoid(position, position, 0.0, 0.0, self.clock.now())
+        self.backend.teleport(self, position)
 
     async def wait(self) -> None:
         """Wait until the current move ends."""

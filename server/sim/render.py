@@ -79,16 +79,29 @@ def _subdivide(poly: np.ndarray, n: int) -> np.ndarray:
     return (poly[:, None, :] * (1 - t) + nxt[:, None, :] * t).reshape(-1, 3)
 
 
-def _cylinder_rings(base: np.ndarray, radius: float, height: float, n: int = 48):
+def _cylinder_rings(
+    base: np.ndarray, radius: float, height: float, axis: np.ndarray | None = None, n: int = 48
+):
     a = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
-    ring = np.stack([radius * np.cos(a), radius * np.sin(a), np.zeros(n)], axis=1)
-    bottom = base + ring
-    top = bottom + np.array([0.0, 0.0, height])
-    return bottom, top
+    if axis is None:
+        ring = np.stack([radius * np.cos(a), radius * np.sin(a), np.zeros(n)], axis=1)
+        return base + ring, base + ring + np.array([0.0, 0.0, height])
+    w = axis / np.linalg.norm(axis)
+    u = np.cross(w, [1.0, 0.0, 0.0] if abs(w[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(w, u)
+    ring = radius * np.cos(a)[:, None] * u + radius * np.sin(a)[:, None] * v
+    return base + ring, base + ring + height * w
 
 
 class Renderer:
-    def __init__(self, width: int, height: int, imaging: ImagingParams, seed: int = 0):
+    def __init__(
+        self,
+        width: int,
+        height: int,
+        imaging: ImagingParams,
+        seed: int | np.random.SeedSequence = 0,
+    ) -> None:
         self.width, self.height = width, height
         self.imaging = imaging
         rng = np.random.default_rng(seed)
@@ -132,14 +145,23 @@ class Renderer:
     ) -> None:
         if s.cylinder is not None:
             base, radius, height = s.cylinder
-            bottom, top = _cylinder_rings(base, radius, height)
+            bottom, top = _cylinder_rings(base, radius, height, s.cyl_axis)
             pts = self._clean(cam.project(np.vstack([bottom, top])))
             hull = cv2.convexHull(pts.astype(np.float32)).reshape(-1, 2).astype(np.float64)
             side_v, top_v = s.cyl_intensity
             self._fill(img, lab, hull, side_v * light, s.cyl_labels[0])
-            # The top disc is visible whenever the camera is above it.
-            if cam.pose.centre[2] > top[0, 2]:
-                self._fill(img, lab, self._clean(cam.project(top)), top_v * light, s.cyl_labels[1])
+            if s.cyl_axis is None:
+                # Upright: the top disc is visible whenever the camera is above it.
+                if cam.pose.centre[2] > top[0, 2]:
+                    self._fill(
+                        img, lab, self._clean(cam.project(top)), top_v * light, s.cyl_labels[1]
+                    )
+                return
+            # Any pose: whichever end disc faces the camera (both ends look alike).
+            facing = float(np.dot(cam.pose.centre - (base + s.cyl_axis * height), s.cyl_axis))
+            disc = top if facing > 0 else bottom
+            if facing > 0 or float(np.dot(cam.pose.centre - base, s.cyl_axis)) < 0:
+                self._fill(img, lab, self._clean(cam.project(disc)), top_v * light, s.cyl_labels[1])
             return
         c = cam.pose.centre
         for face, value, label in zip(s.faces, s.intensity, s.labels, strict=True):

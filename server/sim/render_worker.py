@@ -18,6 +18,7 @@ import signal
 import subprocess
 import sys
 import threading
+from collections.abc import Mapping
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -44,7 +45,11 @@ class RenderWorker:
     the frame itself, so that a rig's first frames never wait for it."""
 
     def __init__(
-        self, width: int, height: int, imaging: ImagingParams, seeds: dict[str, int]
+        self,
+        width: int,
+        height: int,
+        imaging: ImagingParams,
+        seeds: Mapping[str, int | np.random.SeedSequence],
     ) -> None:
         self.shape = (height, width)
         self._proc = subprocess.Popen(

@@ -3,6 +3,10 @@
 ``SimRig`` is what both ``graspd sim`` (a process of its own) and ``graspd serve`` with no
 config (embedded, same process) run. The drivers talk to it only through the ptys, and the
 controller sees it only through those drivers and the camera frames.
+
+Its task surface is what experiments, the API and the 3-D view use: ``initialize`` (the
+operator's set-up), ``disturb`` (changes the controller is not told of), ``truth``. The
+world's state has one owner, the backend; the emulators are front-ends over it.
 """
 
 from __future__ import annotations
@@ -16,15 +20,27 @@ from typing import Any
 
 import numpy as np
 
+from server.sim.backend import Backend
 from server.sim.clock import SimClock
 from server.sim.emulators.isel import IselEmulator
 from server.sim.emulators.movemaster import MovemasterEmulator
 from server.sim.emulators.ptu import PtuEmulator
 from server.sim.faults import CAMERA_MODES, FaultSwitch
 from server.sim.head import HeadParams, aim_angles
+from server.sim.kinematic import KinematicBackend
 from server.sim.render import ImagingParams, Renderer
 from server.sim.render_worker import RenderWorker, RenderWorkerError
 from server.sim.scene import SceneObject
+from server.sim.task import (
+    BumpPtu,
+    DisplaceCarriage,
+    Disturbance,
+    MoveObject,
+    MoveStand,
+    component_seeds,
+    draw,
+)
+from server.sim.truth import Truth
 from server.sim.world import World
 
 log = logging.getLogger("graspd.sim.rig")
@@ -50,20 +66,26 @@ class SimRig:
         """``render_process``: the cameras' frames are rendered by a worker process
         (``render_worker``) from ``start`` to ``close``, not by the caller's threads."""
         self.seed = seed
+        self.seeds = component_seeds(seed)
+        """Each component's seed, spawned from ``seed``."""
         self.clock = SimClock(time_scale)
-        self.rng = np.random.default_rng(seed)
+        self.backend: Backend = KinematicBackend(self.clock)
+        self.rng = np.random.default_rng(self.seeds["aim"])
+        self.disturbance_rng = np.random.default_rng(self.seeds["disturbance"])
         zl_p, zl_t, zr_p, zr_t = ptu_zero_rad
-        self.ptu_left = PtuEmulator(self.clock, seed + 1, pan_zero_rad=zl_p, tilt_zero_rad=zl_t)
-        self.ptu_right = PtuEmulator(self.clock, seed + 2, pan_zero_rad=zr_p, tilt_zero_rad=zr_t)
-        self.stand = IselEmulator(self.clock, seed + 3, start_mm=stand_axes_mm)
-        self.arm = MovemasterEmulator(self.clock, seed + 4, kin_error_scale=kin_error_scale)
-        self.world = World(
-            head or HeadParams(), self.ptu_left, self.ptu_right, self.stand, self.arm
+        w, s = self.backend, self.seeds
+        self.ptu_left = PtuEmulator(
+            w, s["ptu_left"], pan_zero_rad=zl_p, tilt_zero_rad=zl_t, unit="ptu_left"
         )
-        self.world.place_object(obj or SceneObject(position=np.array([300.0, 0.0, 40.0])))
-        self.arm.jaw_stop = self.world.jaw_stop
+        self.ptu_right = PtuEmulator(
+            w, s["ptu_right"], pan_zero_rad=zr_p, tilt_zero_rad=zr_t, unit="ptu_right"
+        )
+        self.stand = IselEmulator(w, s["stand"], start_mm=stand_axes_mm)
+        self.arm = MovemasterEmulator(w, s["arm"], kin_error_scale=kin_error_scale, unit="arm")
+        self.world = World(head or HeadParams(), w, self.ptu_left, self.ptu_right, self.stand)
+        self.backend.place(obj or SceneObject(position=np.array([300.0, 0.0, 40.0])))
         self.imaging = imaging or ImagingParams()
-        self.camera_seeds = {side: seed * 10 + i for i, side in enumerate(CAMERAS)}
+        self.camera_seeds = {side: s[f"camera_{side}"] for side in CAMERAS}
         """Each camera's renderer seed (its table texture and noise), wherever it renders."""
         self.renderers = {
             side: Renderer(768, 576, self.imaging, seed=s) for side, s in self.camera_seeds.items()
@@ -88,7 +110,7 @@ class SimRig:
         """Start every emulator on a pty under ``workdir``; returns the ports by device."""
         workdir = Path(workdir)
         workdir.mkdir(parents=True, exist_ok=True)
-        self.aim_cameras()
+        self.initialize()
         if self.render_process and self._worker is None:
             self._worker = RenderWorker(768, 576, self.imaging, self.camera_seeds)
         for name, emu in self.emulators.items():
@@ -101,14 +123,15 @@ class SimRig:
         if worker is not None:
             await asyncio.to_thread(worker.close)
 
-    # -- scene set-up and disturbances ------------------------------------------------------
+    # -- the task: set-up, disturbances, truth ---------------------------------------------
 
-    def aim_cameras(self) -> None:
-        """Point both heads roughly at the object, as an operator does when setting up.
+    def initialize(self) -> None:
+        """The operator's set-up: the world at rest, both heads pointed roughly at the object.
 
         Sets the units' physical positions, so the drivers read them at connect like any
         pose a unit was left in; the aim is off by a few degrees, for vergence to correct.
         """
+        self.backend.settle()
         target = self.world.object_centroid()
         axes = self.stand.axes_mm()
         for side, ptu in (("left", self.ptu_left), ("right", self.ptu_right)):
@@ -124,11 +147,11 @@ class SimRig:
         if shape not in ("cylinder", "box"):
             raise ValueError("shape must be 'cylinder' or 'box'")
         obj = SceneObject(position=np.array([x, y, z], float), shape=shape, **kw)
-        self.world.place_object(obj)
+        self.backend.place(obj)
         return obj
 
     def add_distractor(self, x: float, y: float, z: float = 0.0, size_mm: float = 40.0) -> None:
-        self.world.objects.append(
+        self.backend.add(
             SceneObject(
                 position=np.array([x, y, z], float),
                 shape="box",
@@ -157,6 +180,25 @@ class SimRig:
     def bump_ptu(self, side: str, pan_deg: float, tilt_deg: float) -> None:
         ptu = self.ptu_left if side == "left" else self.ptu_right
         ptu.bump(pan_deg, tilt_deg)
+
+    def displace_carriage(self, axis: int, mm: float) -> None:
+        """Push a stand carriage by hand (0 left, 1 right, 2 height): the counter keeps."""
+        self.stand.displace_to(axis, mm)
+
+    def disturb(self, what: Disturbance | str) -> Disturbance:
+        """Apply a disturbance; a kind's name (``task.DISTURBANCES``) draws one with the
+        rig's disturbance generator from where the rig is now. Returns what was applied."""
+        d = draw(what, self.truth(), self.disturbance_rng) if isinstance(what, str) else what
+        if isinstance(d, MoveStand):
+            self.move_stand(d.x_mm, d.y_mm, d.yaw_deg, d.base_height_mm)
+        elif isinstance(d, DisplaceCarriage):
+            self.displace_carriage(d.axis, d.mm)
+        elif isinstance(d, BumpPtu):
+            self.bump_ptu(d.side, d.pan_deg, d.tilt_deg)
+        else:
+            assert isinstance(d, MoveObject)
+            self.place_object(d.x, d.y, d.z)
+        return d
 
     def set_fault(
         self, device: str, mode: str, count: int | None = None, delay_s: float = 1.0
@@ -214,5 +256,5 @@ class SimRig:
                 worker.close()
             return None
 
-    def truth(self) -> dict[str, Any]:
+    def truth(self) -> Truth:
         return self.world.truth()

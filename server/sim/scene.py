@@ -84,6 +84,8 @@ class Solid:
     intensity: list[float] = field(default_factory=list)
     labels: list[int] = field(default_factory=list)
     cylinder: tuple[np.ndarray, float, float] | None = None  # base centre, radius, height
+    cyl_axis: np.ndarray | None = None
+    """The cylinder's axis (unit, base to top); None: upright."""
     cyl_intensity: tuple[float, float] = (OBJECT_SIDE, OBJECT_TOP)
     cyl_labels: tuple[int, int] = (LABEL_OBJECT_SIDE, LABEL_OBJECT_TOP)
     centre: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -138,20 +140,26 @@ def post_solid(obj: SceneObject) -> list[Solid]:
     return [box_solid(post_c, np.eye(3), (s, s, float(obj.position[2])), POST, LABEL_OTHER)]
 
 
-def body_solid(obj: SceneObject, base: np.ndarray, primary: bool) -> Solid:
-    """The object itself with its base centre at ``base``."""
+def body_solid(
+    obj: SceneObject, base: np.ndarray, primary: bool, rotation: np.ndarray | None = None
+) -> Solid:
+    """The object itself with its base centre at ``base``, its frame ``rotation`` (its z
+    axis the object's; default: upright at its own yaw)."""
+    rot = rot_z(obj.yaw_rad) if rotation is None else np.asarray(rotation)
+    up = rot[:, 2]
     top_label = LABEL_OBJECT_TOP if primary else LABEL_OTHER
     side_label = LABEL_OBJECT_SIDE if primary else LABEL_OTHER
     b = obj.brightness
     if obj.shape == "cylinder":
         return Solid(
             cylinder=(base, obj.diameter_mm / 2, obj.height_mm),
+            cyl_axis=None if up[2] == 1.0 else up,  # upright: the exact z-aligned rings
             cyl_intensity=(OBJECT_SIDE * b, OBJECT_TOP * b),
             cyl_labels=(side_label, top_label),
-            centre=base + np.array([0, 0, obj.height_mm / 2]),
+            centre=base + up * (obj.height_mm / 2),
         )
-    c = base + np.array([0.0, 0.0, obj.size_mm[2] / 2])
-    sol = box_solid(c, rot_z(obj.yaw_rad), obj.size_mm, OBJECT_SIDE * b, side_label)
+    c = base + up * (obj.size_mm[2] / 2)
+    sol = box_solid(c, rot, obj.size_mm, OBJECT_SIDE * b, side_label)
     sol.intensity[5] = OBJECT_TOP * b
     sol.labels[5] = top_label
     return sol

@@ -1,17 +1,19 @@
-"""The world model: one truth that the emulators move and the cameras see.
+"""The world as the cameras see it and the experimenter measures it, over its backend.
 
-The emulators own the device state (pan/tilt angles, stand axes, arm joints); the world
-reads them at the instant of each frame, so that a frame shows the rig as it is while it
-moves. It also owns the objects and decides, when the jaws close, whether they hold one.
+The backend (``backend.Backend``) owns the state: joints, objects, device time. This module
+turns it into cameras, the solids the renderer draws and the typed ``Truth``. The heads'
+angles are read through their emulators (which add each unit's calibration zero).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
+from server.sim.arm import GripperPose
+from server.sim.backend import Backend, ObjectPose
 from server.sim.camera_model import Camera
 from server.sim.head import HeadParams, camera
 from server.sim.scene import (
@@ -19,9 +21,18 @@ from server.sim.scene import (
     SceneObject,
     Solid,
     body_solid,
-    gripper_rotation,
     gripper_solids,
     post_solid,
+)
+from server.sim.truth import (
+    CameraTruth,
+    ContactTruth,
+    GripperTruth,
+    Intrinsics,
+    ObjectTruth,
+    StandTruth,
+    Truth,
+    Vec3,
 )
 
 
@@ -34,39 +45,22 @@ class StandLike(Protocol):
     def axes_mm(self) -> tuple[float, float, float]: ...
 
 
-class PoseLike(Protocol):
-    position: np.ndarray
-    yaw: float
-    pitch: float
-    roll: float
-    opening_mm: float
-
-
-class ArmLike(Protocol):
-    def gripper_pose(self) -> Any: ...
-
-
-@dataclass
-class Hold:
-    """An object held in the jaws: its base centre in the gripper frame."""
-
-    index: int
-    offset: np.ndarray
+def _v(a: np.ndarray | tuple[float, ...] | list[float]) -> Vec3:
+    return (float(a[0]), float(a[1]), float(a[2]))
 
 
 @dataclass
 class World:
     head: HeadParams
+    backend: Backend
     ptu_left: PtuLike
     ptu_right: PtuLike
     stand: StandLike
-    arm: ArmLike
     gripper: GripperGeometry = field(default_factory=GripperGeometry)
-    objects: list[SceneObject] = field(default_factory=list)
-    """objects[0] is the one to grasp; the rest are distractors."""
-    hold: Hold | None = None
-    knocked: bool = False
-    """The jaws came down on the object instead of around it."""
+
+    @property
+    def objects(self) -> list[SceneObject]:
+        return self.backend.objects
 
     # -- cameras -----------------------------------------------------------------------------
 
@@ -76,128 +70,85 @@ class World:
 
     # -- objects -------------------------------------------------------------------------------
 
-    def object_base(self, index: int = 0) -> np.ndarray:
-        obj = self.objects[index]
-        if self.hold is not None and self.hold.index == index:
-            pose = self.arm.gripper_pose()
-            r = gripper_rotation(pose.yaw, pose.pitch, pose.roll)
-            return np.asarray(pose.position + r @ self.hold.offset)
-        return obj.position
+    def object_pose(self, index: int = 0) -> ObjectPose:
+        return self.backend.object_pose(index)
 
     def object_centroid(self, index: int = 0) -> np.ndarray:
         """The object's centre of gravity (the paper's O), in R."""
-        obj = self.objects[index]
-        return self.object_base(index) + np.array([0.0, 0.0, obj.height / 2])
+        pose = self.object_pose(index)
+        half = self.objects[index].height / 2
+        return np.asarray(pose.base_mm + pose.rotation[:, 2] * half)
 
-    def place_object(self, obj: SceneObject) -> None:
-        self.hold = None
-        self.knocked = False
-        if self.objects:
-            self.objects[0] = obj
-        else:
-            self.objects.append(obj)
+    def gripper_pose(self) -> GripperPose:
+        pose = self.backend.gripper_pose()
+        assert pose is not None, "the world has no arm"
+        return pose
 
     # -- solids --------------------------------------------------------------------------------
 
     def solids(self) -> list[Solid]:
-        pose = self.arm.gripper_pose()
+        with self.backend.lock:  # one instant for the gripper and every object
+            pose = self.gripper_pose()
+            poses = [self.object_pose(i) for i in range(len(self.objects))]
         out = gripper_solids(
             pose.position, pose.yaw, pose.pitch, pose.roll, pose.opening_mm, self.gripper
         )
-        for i, obj in enumerate(self.objects):
-            # A held object leaves its post behind.
-            out += post_solid(obj)
-            out.append(body_solid(obj, self.object_base(i), i == 0))
+        for i, (obj, p) in enumerate(zip(self.objects, poses, strict=True)):
+            out += post_solid(obj)  # a post stays where it stands
+            out.append(body_solid(obj, p.base_mm, i == 0, p.rotation))
         return out
-
-    # -- the jaws --------------------------------------------------------------------------------
-
-    def jaw_stop(self, pose: PoseLike, target_mm: float) -> float:
-        """Opening at which closing jaws stop; grasps (or knocks) the object as it happens."""
-        if target_mm >= pose.opening_mm:  # opening: let go
-            if self.hold is not None:
-                self._drop()
-            return target_mm
-        if self.hold is not None or not self.objects or self.knocked:
-            return target_mm
-        obj = self.objects[0]
-        r = gripper_rotation(pose.yaw, pose.pitch, pose.roll)
-        e = r.T @ (obj.position - pose.position)  # object base in the gripper frame
-        g = self.gripper
-        jaw_lo = -g.jaw_height_mm
-        overlap = min(0.0, e[2] + obj.height) - max(jaw_lo, e[2])
-        along = abs(e[0]) <= g.jaw_length_mm / 2 - 1.0
-        if overlap < 2.0 or not along:
-            return target_mm  # nothing between the jaws
-        half = obj.half_width
-        if abs(e[1]) + half > pose.opening_mm / 2:
-            self.knocked = True  # a jaw came down on the object
-            return target_mm
-        width = 2 * half if obj.shape == "cylinder" else self._box_width(obj, r)
-        if target_mm >= width:
-            return target_mm
-        # Parallel jaws centre the object as they close.
-        self.hold = Hold(0, np.array([e[0], 0.0, e[2]]))
-        return width
-
-    @staticmethod
-    def _box_width(obj: SceneObject, r: np.ndarray) -> float:
-        lateral = r[:, 1]
-        c, s = np.cos(obj.yaw_rad), np.sin(obj.yaw_rad)
-        ax, ay = np.array([c, s, 0.0]), np.array([-s, c, 0.0])
-        return float(abs(lateral @ ax) * obj.size_mm[0] + abs(lateral @ ay) * obj.size_mm[1])
-
-    def _drop(self) -> None:
-        assert self.hold is not None
-        i = self.hold.index
-        base = self.object_base(i)
-        self.hold = None
-        # It falls onto whatever is below: its post if still above it, else the table.
-        obj = self.objects[i]
-        on_post = np.hypot(*(base[:2] - obj.position[:2])) < obj.half_width
-        z = obj.position[2] if on_post else 0.0
-        obj.position = np.array([base[0], base[1], z])
-
-    def holding(self) -> bool:
-        return self.hold is not None
 
     # -- truth -----------------------------------------------------------------------------------
 
-    def truth(self) -> dict[str, Any]:
-        pose = self.arm.gripper_pose()
+    def truth(self) -> Truth:
+        with self.backend.lock:
+            return self._truth()
+
+    def _truth(self) -> Truth:
+        pose = self.gripper_pose()
         cams = {}
         for side in ("left", "right"):
             cam = self.camera(side)
             k = cam.intrinsics
-            cams[side] = {
-                "centre_mm": cam.pose.centre.tolist(),
-                "rotation": cam.pose.rotation.tolist(),
-                "optical_axis": cam.pose.optical_axis.tolist(),
-                "intrinsics": {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "k1": k.k1},
-            }
+            rot = cam.pose.rotation
+            cams[side] = CameraTruth(
+                centre_mm=_v(cam.pose.centre),
+                rotation=(_v(rot[0]), _v(rot[1]), _v(rot[2])),
+                optical_axis=_v(cam.pose.optical_axis),
+                intrinsics=Intrinsics(k.fx, k.fy, k.cx, k.cy, k.k1),
+            )
         st = self.head.stand
-        return {
-            "gripper": {
-                "position_mm": np.asarray(pose.position).tolist(),
-                "yaw_rad": float(pose.yaw),
-                "opening_mm": float(pose.opening_mm),
+        objects = []
+        for i, obj in enumerate(self.objects):
+            p = self.object_pose(i)
+            status = self.backend.object_status(i)
+            c = status.contact
+            contact = (
+                None if c is None else ContactTruth(c.time_s, c.a, c.b, c.position_mm, c.force_n)
+            )
+            r = p.rotation
+            objects.append(
+                ObjectTruth(
+                    index=i,
+                    shape=obj.shape,
+                    base_mm=_v(p.base_mm),
+                    centroid_mm=_v(self.object_centroid(i)),
+                    rotation=(_v(r[0]), _v(r[1]), _v(r[2])),
+                    state=status.state,
+                    contact=contact,
+                )
+            )
+        return Truth(
+            gripper=GripperTruth(
+                _v(pose.position), pose.yaw, pose.pitch, pose.roll, float(pose.opening_mm)
+            ),
+            objects=tuple(objects),
+            cameras=cams,
+            stand=StandTruth(
+                st.x_mm, st.y_mm, st.yaw_rad, st.base_height_mm, _v(self.stand.axes_mm())
+            ),
+            ptu={
+                "left": (self.ptu_left.pan_rad(), self.ptu_left.tilt_rad()),
+                "right": (self.ptu_right.pan_rad(), self.ptu_right.tilt_rad()),
             },
-            "object": {
-                "centroid_mm": self.object_centroid().tolist() if self.objects else None,
-                "base_mm": self.object_base().tolist() if self.objects else None,
-                "shape": self.objects[0].shape if self.objects else None,
-                "held": self.holding(),
-                "knocked": self.knocked,
-            },
-            "cameras": cams,
-            "stand": {
-                "x_mm": st.x_mm,
-                "y_mm": st.y_mm,
-                "yaw_rad": st.yaw_rad,
-                "axes_mm": list(self.stand.axes_mm()),
-            },
-            "ptu": {
-                "left": [self.ptu_left.pan_rad(), self.ptu_left.tilt_rad()],
-                "right": [self.ptu_right.pan_rad(), self.ptu_right.tilt_rad()],
-            },
-        }
+        )

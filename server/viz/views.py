@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from server.sim import truth as sim_truth
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
@@ -144,43 +147,41 @@ class TruthView:
     """The truth at each repetition of the current (or last) grasp."""
 
 
-def camera_truth(cam: dict[str, Any], image_size: tuple[int, int]) -> CameraTruth:
+def camera_truth(cam: sim_truth.CameraTruth, image_size: tuple[int, int]) -> CameraTruth:
     w, h = image_size
-    k = cam["intrinsics"]
-    half_w = math.atan(w / 2 / float(k["fx"]))
-    half_h = math.atan(h / 2 / float(k["fy"]))
-    rows = cam["rotation"]
+    k = cam.intrinsics
+    half_w = math.atan(w / 2 / k.fx)
+    half_h = math.atan(h / 2 / k.fy)
+    rows = cam.rotation
     return CameraTruth(
-        centre_mm=vec3(cam["centre_mm"]),
+        centre_mm=vec3(cam.centre_mm),
         rotation=(vec3(rows[0]), vec3(rows[1]), vec3(rows[2])),
         fov_y_rad=2 * half_h,
         aspect=math.tan(half_w) / math.tan(half_h),
     )
 
 
-def truth_sample(truth: dict[str, Any]) -> TruthSample:
-    obj = truth["object"]["centroid_mm"]
-    return TruthSample(vec3(truth["gripper"]["position_mm"]), None if obj is None else vec3(obj))
+def truth_sample(truth: sim_truth.Truth) -> TruthSample:
+    obj = truth.target
+    return TruthSample(vec3(truth.gripper.position_mm), None if obj is None else obj.centroid_mm)
 
 
 def truth_view(
-    truth: dict[str, Any],
+    truth: sim_truth.Truth,
     image_size: tuple[int, int],
     path: tuple[TruthSample, ...] = (),
 ) -> TruthView:
     """From ``SimRig.truth()``; ``image_size``: (width, height) of the frames, pixels."""
-    g, obj, st = truth["gripper"], truth["object"], truth["stand"]
-    cams = truth["cameras"]
-    centroid = obj["centroid_mm"]
+    g, obj, st = truth.gripper, truth.target, truth.stand
     return TruthView(
-        gripper_mm=vec3(g["position_mm"]),
-        gripper_yaw_rad=float(g["yaw_rad"]),
-        opening_mm=float(g["opening_mm"]),
-        object_mm=None if centroid is None else vec3(centroid),
-        held=bool(obj["held"]),
-        left=camera_truth(cams["left"], image_size),
-        right=camera_truth(cams["right"], image_size),
-        stand_mm=(float(st["x_mm"]), float(st["y_mm"]), 0.0),
-        stand_yaw_rad=float(st["yaw_rad"]),
+        gripper_mm=vec3(g.position_mm),
+        gripper_yaw_rad=g.yaw_rad,
+        opening_mm=g.opening_mm,
+        object_mm=None if obj is None else obj.centroid_mm,
+        held=obj is not None and obj.held,
+        left=camera_truth(truth.cameras["left"], image_size),
+        right=camera_truth(truth.cameras["right"], image_size),
+        stand_mm=(st.x_mm, st.y_mm, 0.0),
+        stand_yaw_rad=st.yaw_rad,
         path=path,
     )

@@ -16,12 +16,15 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import random
 from abc import ABC, abstractmethod
 from pathlib import Path
 
+import numpy as np
+
+from server.sim.backend import Backend
 from server.sim.clock import SimClock
 from server.sim.faults import FaultSwitch
+from server.sim.kinematic import as_backend
 from server.sim.link import PtyLink
 
 log = logging.getLogger(__name__)
@@ -30,10 +33,19 @@ log = logging.getLogger(__name__)
 class SerialEmulator(ABC):
     name: str = "device"
 
-    def __init__(self, clock: SimClock, seed: int = 0) -> None:
-        self.clock = clock
+    def __init__(
+        self,
+        world: Backend | SimClock,
+        seed: int | np.random.SeedSequence = 0,
+        unit: str | None = None,
+    ) -> None:
+        """``world``: the backend that owns the device's joints (a clock: a kinematic world
+        of its own); ``unit``: the prefix of its joints' names there (default ``name``)."""
+        self.world = as_backend(world)
+        self.clock = self.world.clock
+        self.unit = unit or self.name
         self.faults = FaultSwitch()
-        self._rng = random.Random(seed)
+        self._rng = np.random.default_rng(seed)
         self._buf = bytearray()
         self._link: PtyLink | None = None
         self._tasks: list[asyncio.Task[None]] = []
@@ -117,7 +129,7 @@ class SerialEmulator(ABC):
         elif fault.mode == "no_answer":
             return
         elif fault.mode == "garbage":
-            reply = bytes(self._rng.choice(b"#%&?~\x00\x7f\xff\x13Qz") for _ in range(7))
+            reply = bytes(self._rng.choice(list(b"#%&?~\x00\x7f\xff\x13Qz"), 7).tolist())
         elif fault.mode == "error":
             reply = self.error_reply(raw)
         elif fault.mode == "delay":

@@ -40,6 +40,9 @@ import asyncio
 import contextlib
 from collections.abc import Awaitable, Callable
 
+import numpy as np
+
+from server.sim.backend import Backend
 from server.sim.clock import SimClock
 from server.sim.emulators.base import SerialEmulator
 from server.sim.emulators.isel_protocol import (
@@ -52,7 +55,7 @@ from server.sim.emulators.isel_protocol import (
     format_position,
     parse,
 )
-from server.sim.motion import Axis
+from server.sim.motion import Axis, Move
 
 STEPS_PER_MM = 100
 TRAVEL_MM = (315.0, 315.0, 800.0)
@@ -67,13 +70,16 @@ class IselEmulator(SerialEmulator):
 
     def __init__(
         self,
-        clock: SimClock,
-        seed: int = 0,
+        world: Backend | SimClock,
+        seed: int | np.random.SeedSequence = 0,
         *,
         start_mm: tuple[float, float, float] = (100.0, 100.0, 300.0),
+        unit: str | None = None,
     ) -> None:
-        super().__init__(clock, seed)
-        self.axes: list[Axis] = [Axis(clock, p) for p in start_mm]
+        super().__init__(world, seed, unit)
+        self.axes: list[Axis] = [
+            self.world.joint(f"{self.unit}.{n}", p) for n, p in zip("xyz", start_mm, strict=True)
+        ]
         """x left, y right, z vertical; positions in mm from the reference switches."""
         self.received: list[bytes] = []  # the last commands executed, for tests
         self._epoch = 0  # bumped by a power cycle: a reply from before it is lost
@@ -253,12 +259,13 @@ class IselEmulator(SerialEmulator):
 
     async def _segment(self, targets: dict[int, tuple[float, float]]) -> bytes:
         """Run the axes to their targets (mm, mm/s) together; stop all at a limit switch."""
-        tripping = []
+        tripping, moves = [], []
         for i, (target, speed) in targets.items():
             edge = min(max(target, 0.0), TRAVEL_MM[i])
             if edge != target:
                 tripping.append(i)
-            self.axes[i].move_to(edge, speed, ACCEL_MM_S2)
+            moves.append(Move(self.axes[i], edge, speed, ACCEL_MM_S2))
+        self.world.move(moves)
         moved = [self.axes[i] for i in targets]
         if tripping:
             hit = [self.axes[i] for i in tripping]

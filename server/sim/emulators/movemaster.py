@@ -17,7 +17,7 @@ Commands (framing and formats in ``movemaster_protocol``):
   turn the joints by these angles (degrees).
 - ``GO`` / ``GC`` open fully (32 mm) / close; ``GW w`` (extension of the motorised gripper)
   set the opening to ``w`` mm, 0-32. The jaws run at 40 mm/s and stop early on an object
-  (``jaw_stop``). Jaw commands work before ``NT``: the gripper needs no origin.
+  (where the world decides). Jaw commands work before ``NT``: the gripper needs no origin.
 - ``WH`` replies the pose the controller computes (nominal FK of the encoder counts),
   ``ER`` the error state, ``RS`` clears it.
 - ``HL`` (extension, executed on arrival ahead of the queue): emergency stop. A real
@@ -44,7 +44,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-from collections.abc import Callable
 
 import numpy as np
 
@@ -57,10 +56,11 @@ from server.devices.arm.kinematics import (
     joints_within_limits,
 )
 from server.sim.arm import ArmTruth, GripperPose
+from server.sim.backend import Backend
 from server.sim.clock import SimClock
 from server.sim.emulators import movemaster_protocol as proto
 from server.sim.emulators.base import SerialEmulator
-from server.sim.motion import Axis
+from server.sim.motion import Axis, Move
 
 MAX_JOINT_SPEED_DEG_S = (120.0, 72.0, 109.0, 100.0, 163.0)
 RAMP_S = 0.15  # every joint reaches its speed in this time, so interpolated joints stay in step
@@ -70,37 +70,40 @@ HOME_POSE_MM = (250.0, 0.0, 200.0)
 NT_SEARCH_S = 2.0  # the run to the origin switches before the move home
 NT_SPEED_LEVEL = 4
 
-JawStop = Callable[[GripperPose, float], float]
-
 
 class MovemasterEmulator(SerialEmulator):
     name = "movemaster"
 
     def __init__(
         self,
-        clock: SimClock,
-        seed: int = 0,
+        world: Backend | SimClock,
+        seed: int | np.random.SeedSequence = 0,
         *,
         geometry: ArmGeometry | None = None,
         kin_error_scale: float = 1.0,
         quantise: bool = True,
+        unit: str | None = None,
     ) -> None:
-        super().__init__(clock, seed)
+        link_seed, arm_seed = _seeds(seed)
+        super().__init__(world, link_seed, unit)
         self.geometry = geometry if geometry is not None else ArmGeometry()
         self.workspace = Workspace()
-        self.truth = ArmTruth(self.geometry, seed, kin_error_scale, quantise)
+        self.truth = ArmTruth(self.geometry, arm_seed, kin_error_scale, quantise)
         home = ik(self.geometry, *HOME_POSE_MM, 0.0, 0.0)
         assert home is not None, "home pose must be reachable"
         self.home_joints = self.truth.quantise(home)
         # Power-up: the arm rests where it was parked, at home, jaws open.
-        self._joints = [Axis(clock, float(q)) for q in self.home_joints]
-        self._jaw = Axis(clock, self.geometry.jaw_max_mm)
+        self._joints = [
+            self.world.joint(f"{self.unit}.j{i + 1}", float(q))
+            for i, q in enumerate(self.home_joints)
+        ]
+        self._jaw = self.world.joint(f"{self.unit}.jaw", self.geometry.jaw_max_mm)
+        # The world places the gripper with the arm's true geometry (ArmTruth).
+        self.world.attach_gripper(self._joints, self._jaw, self.truth.gripper_pose)
         self.speed_level = POWER_UP_SPEED
         self.error_state = 0
         self.error_reason = ""
         self.homed = False
-        self.jaw_stop: JawStop | None = None
-        """Set by the world: (pose, target opening) -> the opening where the jaws stop."""
         self.last_motion_s = 0.0
         """Device seconds the last planned motion takes (diagnostics and tests)."""
         self._halt_evt = asyncio.Event()
@@ -243,22 +246,20 @@ class MovemasterEmulator(SerialEmulator):
         if t <= 0:
             self.last_motion_s = 0.0
             return True
+        moves = []
         for axis, goal, d in zip(self._joints, target, dist, strict=True):
             if d > 0:
                 v = float(d) / t
-                axis.move_to(float(goal), v, v / RAMP_S)
+                moves.append(Move(axis, float(goal), v, v / RAMP_S))
+        self.world.move(moves)
         # The ramps make every joint's trapezoid the same shape (see RAMP_S).
         self.last_motion_s = t + RAMP_S if t >= RAMP_S else 2 * math.sqrt(t * RAMP_S)
         return await self._wait(self._joints)
 
     async def _move_jaw(self, target: float) -> bool:
-        current = self._jaw.position()
-        goal = target
-        if target < current and self.jaw_stop is not None:
-            stop = float(self.jaw_stop(self.gripper_pose(), target))
-            goal = min(current, max(target, stop))
-        self._jaw.move_to(goal, JAW_SPEED_MM_S)
-        self.last_motion_s = abs(goal - current) / JAW_SPEED_MM_S
+        # The world decides where closing jaws stop (on an object, or not at all).
+        self._jaw.move_to(target, JAW_SPEED_MM_S)
+        self.last_motion_s = self._jaw.move.duration()
         return await self._wait([self._jaw])
 
     async def _wait(self, axes: list[Axis]) -> bool:
@@ -303,3 +304,10 @@ class MovemasterEmulator(SerialEmulator):
         # The first error stays until RS, except that a hardware-class error overrides.
         if self.error_state == 0 or state == 1:
             self.error_state, self.error_reason = state, reason
+
+
+def _seeds(seed: int | np.random.SeedSequence) -> tuple[np.random.SeedSequence, ...]:
+    """One generator's seed for the link (its garbage bytes), one for the arm's errors."""
+    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    link, arm = ss.spawn(2)
+    return link, arm

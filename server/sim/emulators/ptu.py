@@ -30,6 +30,9 @@ import asyncio
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
+from server.sim.backend import Backend
 from server.sim.clock import SimClock
 from server.sim.emulators import ptu_protocol as proto
 from server.sim.emulators.base import SerialEmulator
@@ -88,13 +91,7 @@ class PtuAxis:
         whose moves begin at base speed)."""
         if not self.axis.moving():
             return 0
-        # Axis exposes no velocity: differentiate its profile around now.
-        move = self.axis._move
-        t = self.axis.clock.device_elapsed(move.t0)
-        h = 1e-3
-        t0 = max(0.0, t - h)
-        v = abs(move.position_at(t + h) - move.position_at(t0)) / (t + h - t0)
-        return max(1, round(v))
+        return max(1, round(abs(self.axis.velocity())))
 
 
 class PtuEmulator(SerialEmulator):
@@ -102,17 +99,18 @@ class PtuEmulator(SerialEmulator):
 
     def __init__(
         self,
-        clock: SimClock,
-        seed: int = 0,
+        world: Backend | SimClock,
+        seed: int | np.random.SeedSequence = 0,
         *,
         pan_zero_rad: float = 0.0,
         tilt_zero_rad: float = 0.0,
+        unit: str | None = None,
     ) -> None:
-        super().__init__(clock, seed)
+        super().__init__(world, seed, unit)
         self.resolution_rad = math.radians(ARCSEC_PER_POSITION / 3600.0)
         self._axes = {
-            "Pan": PtuAxis("Pan", Axis(clock), -3090, 3090),
-            "Tilt": PtuAxis("Tilt", Axis(clock), -907, 604),
+            "Pan": PtuAxis("Pan", self.world.joint(f"{self.unit}.pan"), -3090, 3090),
+            "Tilt": PtuAxis("Tilt", self.world.joint(f"{self.unit}.tilt"), -907, 604),
         }
         self.pan: Axis = self._axes["Pan"].axis
         self.tilt: Axis = self._axes["Tilt"].axis
