@@ -49,7 +49,8 @@ async def test_reads(call, rig) -> None:
     status, grasps = await call("grasp.list")
     assert (status, grasps) == (200, {"grasps": []})
     status, truth = await call("sim.truth")
-    assert status == 200 and truth["object"]["base_mm"] == [300.0, 0.0, 40.0]
+    assert status == 200
+    assert truth["object"]["base_mm"] == pytest.approx([300.0, 0.0, 40.0], abs=0.01)
     status, faults = await call("sim.faults")
     assert status == 200 and set(faults["faults"]) >= {"arm", "camera_left"}
 
@@ -99,7 +100,7 @@ async def test_sim_controls(call, rig) -> None:
     assert sup.rig is not None
     status, body = await call("sim.object", {"x": 280.0, "y": 10.0, "z": 40.0, "shape": "box"})
     assert status == 200 and body["object"]["shape"] == "box"
-    assert sup.rig.truth().objects[0].base_mm == (280.0, 10.0, 40.0)
+    assert sup.rig.truth().objects[0].base_mm == pytest.approx((280.0, 10.0, 40.0), abs=0.01)
     status, body = await call("sim.stand", {"yaw_deg": 1.0})
     assert status == 200 and body["stand"]["yaw_rad"] == pytest.approx(0.01745, abs=1e-4)
     status, body = await call("sim.bump", {"side": "left", "pan_deg": 0.5})

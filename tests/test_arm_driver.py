@@ -155,7 +155,7 @@ async def test_jaw_width_is_clipped_and_remembered(make: MakeRig) -> None:
     def stop(pose: GripperPose, target: float) -> float:
         return 15.0
 
-    emu.world.jaw_stop = stop  # type: ignore[attr-defined,method-assign]
+    emu.world.jaw_stop = stop  # the world says where closing jaws stop
     await arm.close_jaw()
     assert emu.jaw_opening_mm == pytest.approx(15.0)
     assert arm.jaw_mm == 0.0

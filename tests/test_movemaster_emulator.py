@@ -253,7 +253,7 @@ async def test_jaws_open_close_and_stop_on_an_object(make: MakeRig) -> None:
         calls.append((pose, target))
         return 15.0
 
-    emu.world.jaw_stop = stop  # type: ignore[attr-defined,method-assign]
+    emu.world.jaw_stop = stop  # the world says where closing jaws stop
     assert await c.ask(b"GC", b"ER") == b"0\r\n"
     assert emu.jaw_opening_mm == pytest.approx(15.0)
     assert calls and calls[0][1] == 0.0

@@ -74,7 +74,8 @@ def test_disturbances_change_the_truth_and_nothing_else() -> None:
     assert rig.truth().ptu["left"][0] == pytest.approx(before.ptu["left"][0] + np.radians(3.0))
     rig.disturb(MoveObject(290.0, 10.0, 35.0))
     target = rig.truth().target
-    assert target is not None and target.base_mm == (290.0, 10.0, 35.0)
+    assert target is not None
+    assert target.base_mm == pytest.approx((290.0, 10.0, 35.0), abs=0.1)  # settled on its post
     assert target.state == "resting" and target.contact is None
 
 
@@ -90,7 +91,8 @@ def test_truth_is_typed_and_serialises_as_the_api_always_named_it() -> None:
     rig = SimRig(seed=2, time_scale=0.0)
     truth = rig.truth()
     data = json.loads(json.dumps(truth.as_dict()))
-    assert data["object"]["base_mm"] == [300.0, 0.0, 40.0] and data["object"]["held"] is False
+    assert data["object"]["base_mm"] == pytest.approx([300.0, 0.0, 40.0], abs=0.01)  # on its post
+    assert data["object"]["held"] is False
     assert data["objects"][0]["state"] == "resting"
     assert set(data) >= {"gripper", "cameras", "stand", "ptu"}
     assert data["cameras"]["left"]["intrinsics"]["fx"] == truth.cameras["left"].intrinsics.fx

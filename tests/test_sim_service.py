@@ -265,7 +265,7 @@ def test_truth_shape(sim: Sim) -> None:
 def test_place_object(sim: Sim) -> None:
     sim.post("/api/v1/sim/object", {"x": 320.0, "y": -15.0, "z": 25.0, "shape": "box"})
     obj = sim.get("/api/v1/sim/truth")["object"]
-    assert obj["base_mm"] == pytest.approx([320.0, -15.0, 25.0])
+    assert obj["base_mm"] == pytest.approx([320.0, -15.0, 25.0], abs=0.01)  # settled on its post
     assert obj["shape"] == "box"
     sim.post("/api/v1/sim/object", {"x": 300, "y": 0, "z": 40})
     assert sim.get("/api/v1/sim/truth")["object"]["shape"] == "cylinder"

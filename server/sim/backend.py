@@ -93,8 +93,11 @@ class Backend(ABC):
         """Start moves on several axes at one instant (a joint-interpolated move)."""
         with self.lock:
             t = self.now()
-            for m in moves:
-                m.axis.move = Trapezoid(self.position(m.axis), m.target, m.speed, m.accel, t)
+            # Every start first: once one axis has its new move, looking at the world (at
+            # time scale 0) would run that move to its end before the others begin.
+            starts = [self.position(m.axis) for m in moves]
+            for m, start in zip(moves, starts, strict=True):
+                m.axis.move = Trapezoid(start, m.target, m.speed, m.accel, t)
             self._commanded([m.axis for m in moves])
 
     def hold(self, axis: Axis) -> None:

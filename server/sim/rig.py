@@ -46,6 +46,18 @@ from server.sim.world import World
 log = logging.getLogger("graspd.sim.rig")
 SERIAL_DEVICES = ("ptu_left", "ptu_right", "stand", "arm")
 CAMERAS = ("left", "right")
+PHYSICS = ("mujoco", "kinematic")
+DEFAULT_PHYSICS = "mujoco"
+
+
+def make_backend(physics: str, clock: SimClock) -> Backend:
+    if physics == "kinematic":
+        return KinematicBackend(clock)
+    if physics == "mujoco":
+        from server.sim.physics import MujocoBackend  # MuJoCo loads only when used
+
+        return MujocoBackend(clock)
+    raise ValueError(f"physics must be one of {', '.join(PHYSICS)}, not {physics!r}")
 
 
 class SimRig:
@@ -62,14 +74,17 @@ class SimRig:
         ptu_zero_rad: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0),
         kin_error_scale: float = 1.0,
         render_process: bool = False,
+        physics: str | None = None,
     ) -> None:
         """``render_process``: the cameras' frames are rendered by a worker process
-        (``render_worker``) from ``start`` to ``close``, not by the caller's threads."""
+        (``render_worker``) from ``start`` to ``close``, not by the caller's threads.
+        ``physics``: the world's backend, ``mujoco`` (contacts decide) or ``kinematic``
+        (nothing touches anything; a geometric hold rule); default ``DEFAULT_PHYSICS``."""
         self.seed = seed
         self.seeds = component_seeds(seed)
         """Each component's seed, spawned from ``seed``."""
         self.clock = SimClock(time_scale)
-        self.backend: Backend = KinematicBackend(self.clock)
+        self.backend: Backend = make_backend(physics or DEFAULT_PHYSICS, self.clock)
         self.rng = np.random.default_rng(self.seeds["aim"])
         self.disturbance_rng = np.random.default_rng(self.seeds["disturbance"])
         zl_p, zl_t, zr_p, zr_t = ptu_zero_rad

@@ -1,0 +1,72 @@
+"""The MuJoCo model of the world: the scene's MJCF (``assets/graspd_rig``) plus what a trial
+varies, the posts and the objects on them.
+
+Millimetres in the rest of the simulator, metres here (MuJoCo's SI units).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from server.sim.scene import SceneObject
+
+ASSETS = Path(__file__).parent / "assets" / "graspd_rig"
+SCENE_XML = ASSETS / "scene.xml"
+MM = 1e-3
+
+GRIPPER_GEOMS = ("palm", "jaw_left", "jaw_right")
+"""The parts of the arm that take part in contacts (the rest is only drawn)."""
+
+
+@dataclass(frozen=True)
+class Built:
+    model: mujoco.MjModel
+    object_bodies: tuple[int, ...]
+    object_geoms: tuple[int, ...]
+
+
+def _yaw_quat(yaw: float) -> list[float]:
+    return [float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2))]
+
+
+def build(objects: list[SceneObject], scene: Path = SCENE_XML) -> Built:
+    """The scene with a post under each raised object and each object a free body resting
+    on it (placed touching its support, upright at its yaw)."""
+    spec = mujoco.MjSpec.from_file(str(scene))
+    support = spec.find_default("support")
+    world = spec.worldbody
+    for i, obj in enumerate(objects):
+        x, y, z = (float(v) * MM for v in obj.position)
+        if z > 0.5 * MM:  # the post, as the renderer draws it (post_solid)
+            s = obj.post_diameter_mm * MM / 2
+            world.add_geom(
+                default=support,
+                name=f"post{i}",
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                size=[s, s, z / 2],
+                pos=[x, y, z / 2],
+            )
+        cls = spec.find_default("object" if i == 0 else "distractor")
+        body = world.add_body(
+            name=f"object{i}", pos=[x, y, z + obj.height * MM / 2], quat=_yaw_quat(obj.yaw_rad)
+        )
+        body.add_freejoint(name=f"object{i}")
+        if obj.shape == "cylinder":
+            kind, size = (
+                mujoco.mjtGeom.mjGEOM_CYLINDER,
+                [obj.diameter_mm * MM / 2, obj.height_mm * MM / 2, 0],
+            )
+        else:
+            kind, size = mujoco.mjtGeom.mjGEOM_BOX, [v * MM / 2 for v in obj.size_mm]
+        body.add_geom(default=cls, name=f"object{i}", type=kind, size=size)
+    model = spec.compile()
+    n = len(objects)
+    return Built(
+        model,
+        tuple(model.body(f"object{i}").id for i in range(n)),
+        tuple(model.geom(f"object{i}").id for i in range(n)),
+    )
