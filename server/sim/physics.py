@@ -43,6 +43,7 @@ TOPPLED_RAD = math.radians(45.0)
 PUSHED_MM = 2.0
 PUSHED_RAD = math.radians(10.0)
 FALLEN_MM = 5.0
+HELD_MIN_OPENING_M = 1e-3
 
 
 @dataclass(frozen=True)
@@ -283,8 +284,10 @@ class MujocoBackend(Backend):
                 self._touch[pair[1]] = self._contact(c, t)
             now.add(pair)
         self._touching = now
+        # Held: between the jaws, touching both (not resting on top of closed jaws).
         left, right = self._jaw_geoms
-        held = {i for (g, i) in now if g == left and (right, i) in now}
+        apart = float(d.qpos[self._jaw_q[0]] + d.qpos[self._jaw_q[1]]) > HELD_MIN_OPENING_M
+        held = {i for (g, i) in now if g == left and (right, i) in now} if apart else set()
         for i in self._held - held:  # let go
             self._released.add(i)
             self._touch[i] = self._event("jaws_opened", i, t)
@@ -337,7 +340,7 @@ class MujocoBackend(Backend):
             moved = pose.base_mm - rest
             if moved[2] < -FALLEN_MM:
                 return ObjectStatus("fallen", touch)
-            if float(np.hypot(moved[0], moved[1])) > PUSHED_MM or tilt > PUSHED_RAD:
+            if float(np.linalg.norm(moved)) > PUSHED_MM or tilt > PUSHED_RAD:
                 return ObjectStatus("pushed", touch)
             return ObjectStatus("resting", touch)
 
