@@ -215,3 +215,43 @@ def experiments(
     finally:
         graspd.setLevel(level)
     return rows
+
+
+# -- the world's physics ---------------------------------------------------------------------------
+
+
+def world_physics(n: int, method: str = "lsq", seed: int = 1) -> list[dict[str, Any]]:
+    """Trial wall time at device time 0 on each world backend, the same trials, each trial
+    run on one backend and then the other (so that both see the same machine load)."""
+    from server.experiments.scenario import Scenario, trials
+    from server.experiments.trial import run_trial
+    from server.sim.rig import PHYSICS
+
+    scenario = Scenario()
+    specs = trials(scenario, -(-n // 3), seed)[:n]
+    walls: dict[str, list[float]] = {p: [] for p in PHYSICS}
+    ok = dict.fromkeys(PHYSICS, 0)
+    graspd = logging.getLogger("graspd")
+    level = graspd.level
+    graspd.setLevel(logging.CRITICAL)  # a kinematic world holds nothing: failures expected
+    try:
+        for spec in specs:
+            for physics in PHYSICS:
+                r = asyncio.run(run_trial(spec, method, scenario.protocol, physics=physics))
+                walls[physics].append(r.wall_s)
+                ok[physics] += r.success
+    finally:
+        graspd.setLevel(level)
+    base = float(np.mean(walls["kinematic"]))
+    return [
+        {
+            "physics": p,
+            "trials": len(specs),
+            "method": method,
+            "trial_wall_s_mean": float(np.mean(walls[p])),
+            "trial_wall_s_median": float(np.median(walls[p])),
+            "vs_kinematic": float(np.mean(walls[p])) / base if base > 0 else None,
+            "succeeded": ok[p],
+        }
+        for p in PHYSICS
+    ]

@@ -181,6 +181,15 @@ def table(r: dict[str, Any]) -> str:
             f"{_f(e['speedup_vs_1_worker']):>7} {e['succeeded']:3d}"
         )
     add("")
+    add("World physics (trial wall time at device time 0, the same trials on each backend;")
+    add("  the kinematic world holds nothing, so its grasps fail after the same sequence)")
+    add(f"  {'physics':<10} {'trials':>6} {'mean s':>7} {'median s':>8} {'ratio':>6} {'ok':>3}")
+    for w in r.get("world_physics", []):
+        add(
+            f"  {w['physics']:<10} {w['trials']:6d} {w['trial_wall_s_mean']:7.2f} "
+            f"{w['trial_wall_s_median']:8.2f} {_f(w['vs_kinematic']):>6} {w['succeeded']:3d}"
+        )
+    add("")
     add("Machine load by section (cores busy: CPU seconds per wall second, from /proc/stat)")
     add(f"  {'section':<58} {'wall s':>6} {'load 1m':>7} {'ours':>5} {'others':>6}")
     for s_ in sections:

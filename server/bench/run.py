@@ -142,6 +142,9 @@ def run(opts: BenchOptions, progress: Progress | None = None) -> dict[str, Any]:
     say(f"experiments: {opts.trials} trials x {opts.workers} workers")
     growth["experiments"] = loop.experiments(opts.trials, opts.workers, seed=opts.seed)
     out["growth"] = growth
+    n_physics = min(9, min(opts.trials))
+    say(f"world physics: {n_physics} trials on each backend")
+    out["world_physics"] = loop.world_physics(n_physics, seed=opts.seed)
 
     close_section()
     out["machine"]["load_average_end"] = timing.load()

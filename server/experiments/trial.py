@@ -56,7 +56,8 @@ class TrialResult:
         return asdict(self)
 
 
-def make_rig(spec: TrialSpec) -> SimRig:
+def make_rig(spec: TrialSpec, physics: str | None = None) -> SimRig:
+    """The trial's rig; ``physics``: its world's backend (default: the rig's)."""
     return SimRig(
         seed=spec.seed % (1 << 31),
         time_scale=0.0,
@@ -66,6 +67,7 @@ def make_rig(spec: TrialSpec) -> SimRig:
         aim_error_deg=spec.aim_error_deg,
         ptu_zero_rad=spec.ptu_zero_rad,
         kin_error_scale=spec.kin_error_scale,
+        physics=physics,
     )
 
 
@@ -86,12 +88,16 @@ async def _ready(sup: Supervisor, timeout: float = 30.0) -> None:
 
 
 async def run_trial(
-    spec: TrialSpec, method: str, protocol: ProtocolConfig, disturbance: str | None = None
+    spec: TrialSpec,
+    method: str,
+    protocol: ProtocolConfig,
+    disturbance: str | None = None,
+    physics: str | None = None,
 ) -> TrialResult:
     """One trial; a set-up that breaks is an ``error`` result, not the end of the run."""
     t0 = time.monotonic()
     try:
-        return await _run_trial(spec, method, protocol, disturbance, t0)
+        return await _run_trial(spec, method, protocol, disturbance, t0, physics)
     except Exception as e:
         return TrialResult(
             index=spec.index,
@@ -116,8 +122,9 @@ async def _run_trial(
     protocol: ProtocolConfig,
     disturbance: str | None,
     t0: float,
+    physics: str | None = None,
 ) -> TrialResult:
-    rig = make_rig(spec)
+    rig = make_rig(spec, physics)
     cfg = DaemonConfig()
     cfg.rig.time_scale = 0.0
     # Frames when the loop looks, not at 25 per wall second: a trial, its frames' noise

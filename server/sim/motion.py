@@ -21,8 +21,15 @@ class Trapezoid:
     accel: float
     t0: float  # device instant the move began
 
+    def __post_init__(self) -> None:
+        # The world asks every axis when its move ends at each look: computed once.
+        self._duration = self._compute_duration()
+
     def duration(self) -> float:
         """Device seconds the move takes."""
+        return self._duration
+
+    def _compute_duration(self) -> float:
         dist = abs(self.target - self.start)
         if dist == 0 or self.speed <= 0:
             return 0.0

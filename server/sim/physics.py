@@ -36,6 +36,8 @@ opening) in the gripper frame, mm (assets/graspd_rig/gripper.xml)."""
 MARGIN_MM = 5.0
 """An object whose centre stays further than this from that box, plus its bounding radius
 and as far as P moves between two 20 ms samples, touches nothing in between."""
+OBSERVE_EVERY = 2
+"""Contacts are read every this many steps (4 ms: a touch's time to within that)."""
 REST_SPEED = 1e-3
 """An object moving slower than this (m/s, rad/s on every axis) is at rest."""
 REST_MAX_S = 2.0
@@ -200,7 +202,8 @@ class MujocoBackend(Backend):
             if self._gripper is not None:
                 self._drive(self._k)
             mujoco.mj_step(m, d)
-            self._observe(self._k * h)
+            if self._k % OBSERVE_EVERY == 0:
+                self._observe(self._k * h)
         self.t = target
         self._asleep = self._at_rest()
         for i in list(self._released):
