@@ -23,9 +23,10 @@ from rig_support import embedded_daemon, fast_config
 from server.control.loops import look
 from server.daemon.control import ControlService
 from server.devices.arm.base import ArmBase
+from server.sim.geometry import box_corners
 from server.sim.render import _cylinder_rings
 from server.sim.rig import CAMERAS, SimRig
-from server.sim.scene import LABEL_OBJECT_SIDE, LABEL_OBJECT_TOP
+from server.sim.scene import LABEL_OBJECT_SIDE, LABEL_OBJECT_TOP, SceneObject
 
 AWAY = "MP 250.0,0.0,200.0,0,0"  # the arm out of the cameras' way
 
@@ -50,21 +51,29 @@ async def settle_vergence(ctl: ControlService, max_moves: int = 8) -> int:
     raise AssertionError(f"not settled in {max_moves} moves: {verge.last_error_px}")
 
 
-def assert_seen_where_it_is(r: SimRig) -> None:
-    """Each camera's object pixels cover the image of the cylinder where MuJoCo has it."""
-    obj, pose = r.backend.objects[0], r.backend.object_pose(0)
-    bottom, top = _cylinder_rings(
-        pose.base_mm, obj.diameter_mm / 2, obj.height_mm, pose.rotation[:, 2], n=180
-    )
+def assert_drawn_at(r: SimRig, surface: np.ndarray) -> None:
+    """Each camera's object pixels span the image of these surface points (where MuJoCo has
+    the object), to 1.5 px, within the frame."""
     for side in CAMERAS:
         _, lab = r.render(side, labels=True, noise=False)
         assert lab is not None
         vs, us = np.nonzero((lab == LABEL_OBJECT_TOP) | (lab == LABEL_OBJECT_SIDE))
         assert us.size > 20, f"{side}: the object is not in view"
-        uv = r.world.camera(side).project(np.vstack([bottom, top]))
+        uv = r.world.camera(side).project(surface)
+        h, w = lab.shape
         seen = np.array([us.min(), vs.min(), us.max(), vs.max()], float)
-        truth = np.array([*uv.min(axis=0), *uv.max(axis=0)])
+        lo, hi = np.array([0.0, 0.0]), np.array([w - 1.0, h - 1.0])
+        truth = np.concatenate([np.clip(uv.min(axis=0), lo, hi), np.clip(uv.max(axis=0), lo, hi)])
         assert np.abs(seen - truth).max() <= 1.5, f"{side}: drawn {seen}, MuJoCo {truth}"
+
+
+def assert_seen_where_it_is(r: SimRig) -> None:
+    """The cylinder, as above."""
+    obj, pose = r.backend.objects[0], r.backend.object_pose(0)
+    bottom, top = _cylinder_rings(
+        pose.base_mm, obj.diameter_mm / 2, obj.height_mm, pose.rotation[:, 2], n=180
+    )
+    assert_drawn_at(r, np.vstack([bottom, top]))
 
 
 async def test_a_centred_grasp_holds_and_lifts_the_cylinder(commands, grasp) -> None:
@@ -158,3 +167,20 @@ async def test_the_vergence_loop_follows_an_object_the_arm_pushed() -> None:
         for side in CAMERAS:
             err = ctl.vergence.last_error_px[side]
             assert err is not None and err <= 2.0
+
+
+async def test_a_box_knocked_off_its_post_is_drawn_where_mujoco_has_it() -> None:
+    r = rig()
+    box = SceneObject(position=np.zeros(3), shape="box", size_mm=(16.0, 16.0, 24.0))
+    scene = Scene(r)
+    scene.place(np.array([300.0, 0.0, 40.0]), box)
+    r.initialize()
+    o = np.array([300.0, 0.0, 52.0])
+    beside, across = o + np.array([0.0, -45.0, 10.0]), o + np.array([0.0, 45.0, 10.0])
+    await scene.send("NT", mp(beside + np.array([0.0, 0.0, 60.0])), "GW 32.0", mp(beside))
+    await scene.send(mp(across), mp(across + np.array([0.0, 0.0, 60.0])), AWAY)
+    pose = r.backend.object_pose(0)
+    assert r.backend.object_status(0).state in ("toppled", "fallen")
+    corners = box_corners(pose.base_mm + pose.rotation[:, 2] * 12.0, pose.rotation,
+                          np.array([8.0, 8.0, 12.0]))  # fmt: skip
+    assert_drawn_at(r, corners)

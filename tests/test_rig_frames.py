@@ -59,7 +59,7 @@ def test_quaternions_round_trip_every_branch() -> None:
 
 def test_the_frames_place_cameras_gripper_and_estimates_where_they_are() -> None:
     rig = SimRig(seed=2)
-    truth = rig.truth()
+    truth = rig.truth().as_dict()
     arm = [250.0, 40.0, 180.0]
     rep = _rep(arm, [30.0, -5.0, -120.0], [-10.0, -5.0, -120.0])
     tfs = frame_transforms(Time(1, 0), arm, rep, truth)
@@ -90,7 +90,7 @@ def test_the_scene_and_transforms_match_their_schemas() -> None:
     schemas = {c.schema_name: json.loads(c.schema_data()) for c in CHANNELS}
     rig = SimRig(seed=2)
     rep = _rep([250.0, 40.0, 180.0], [30.0, -5.0, -120.0], [-10.0, -5.0, -120.0])
-    update = scene_update(Time(1, 0), "g1", [rep, rep], rig.truth())
+    update = scene_update(Time(1, 0), "g1", [rep, rep], rig.truth().as_dict())
     assert [e.id for e in update.entities] == ["estimate", "truth"]
     doc = json.loads(encode(update))
     entity = doc["entities"][0]

@@ -87,7 +87,7 @@ def rig_messages(supervisor: Supervisor, grasp: GraspTrack, now: float) -> list[
         xyz = (pose.get("x_mm"), pose.get("y_mm"), pose.get("z_mm"))
         arm_mm = None if any(v is None for v in xyz) else [float(v) for v in xyz if v is not None]
     # Truth only from the simulated rig, and only for the truth frames and entity.
-    truth = supervisor.rig.truth() if supervisor.rig is not None else None
+    truth = supervisor.rig.truth().as_dict() if supervisor.rig is not None else None
     last = grasp.path[-1] if grasp.path else None
     out: list[Published] = [(TF, tf, now) for tf in frame_transforms(stamp, arm_mm, last, truth)]
     out.append((SCENE, scene_update(stamp, grasp.grasp_id, grasp.path, truth), now))

@@ -255,9 +255,11 @@ class MujocoBackend(Backend):
         p = np.array([x.p for x in poses]) / MM  # S x 3
         rot = np.array([x.rot for x in poses])  # S x 3 x 3
         lo, hi = REACH_MM
-        # The hand turns little in 20 ms: its reach's far corner (90 mm from P) moves less
-        # than twice P's way; counted as 3 x.
-        step = 3 * float(np.max(np.linalg.norm(np.diff(p, axis=0), axis=1), initial=0.0))
+        # Between two samples the box moves as P does, plus its turn: only about the base's
+        # axis (a joint-interpolated move keeps pitch and roll, sums of joint angles), which
+        # moves its far corner (60 mm from P) by at most half P's way, P being 120 mm or more
+        # from the axis (the arm's workspace); counted as 2 x in all.
+        step = 2.0 * float(np.max(np.linalg.norm(np.diff(p, axis=0), axis=1), initial=0.0))
         for b, obj in zip(self._built.object_bodies, self.objects, strict=True):
             e = np.einsum("sji,sj->si", rot, d.xpos[b] / MM - p)  # centre in the gripper frame
             gap = np.linalg.norm(np.maximum(np.maximum(lo - e, e - hi), 0.0), axis=1)

@@ -123,7 +123,10 @@ class Renderer:
         self._noise_pos = np.clip(bank, 0, 255).astype(np.uint8)
         self._noise_neg = np.clip(-bank, 0, 255).astype(np.uint8)
         self._pad = pad
-        self._seed = seed
+        # An int for the noise offsets' generator (a SeedSequence is not an entropy item).
+        self._seed = (
+            int(seed.generate_state(1)[0]) if isinstance(seed, np.random.SeedSequence) else seed
+        )
         self._last_scene: bytes | None = None
         self._repeats = 0
 
@@ -248,4 +251,6 @@ def _scene_key(cam: Camera, solids: list[Solid]) -> bytes:
             base, radius, height = s.cylinder
             h.update(np.ascontiguousarray(base, np.float64).tobytes())
             h.update(np.array([radius, height], np.float64).tobytes())
+            if s.cyl_axis is not None:
+                h.update(np.ascontiguousarray(s.cyl_axis, np.float64).tobytes())
     return h.digest()

@@ -104,6 +104,7 @@ class Truth:
         out = asdict(self)
         t = self.target
         # "object": the object to grasp, as the API has always named it.
-        out["object"] = None if t is None else asdict(t) | {"held": t.held}
+        none = {"centroid_mm": None, "base_mm": None, "shape": None, "held": False}
+        out["object"] = none if t is None else asdict(t) | {"held": t.held}
         out["ptu"] = {side: list(a) for side, a in self.ptu.items()}
         return out
