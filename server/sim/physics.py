@@ -46,6 +46,8 @@ PUSHED_MM = 2.0
 PUSHED_RAD = math.radians(10.0)
 FALLEN_MM = 5.0
 HELD_MIN_OPENING_M = 1e-3
+SQUEEZE_COS = math.cos(math.radians(45.0))
+"""A jaw squeezes where its contact's normal is within 45° of the jaws' opening direction."""
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,7 @@ class MujocoBackend(Backend):
         self._released: set[int] = set()
         self._rest: dict[int, np.ndarray] = {}
         self._jaw_q = (0, 0)  # qpos addresses of the jaws (set by _rebuild)
+        self._hand_body = 0
 
     # -- the model ---------------------------------------------------------------------------
 
@@ -98,6 +101,7 @@ class MujocoBackend(Backend):
         self._mocap = int(m.body("gripper_target").mocapid[0])
         self._hand_q = int(m.joint("hand").qposadr[0])
         self._hand_v = int(m.joint("hand").dofadr[0])
+        self._hand_body = int(m.body("hand").id)
         self._jaw_q = (int(m.joint("jaw_left").qposadr[0]), int(m.joint("jaw_right").qposadr[0]))
         self._gripper_geoms = {int(m.geom(n).id): n for n in GRIPPER_GEOMS}
         self._jaw_geoms = (int(m.geom("jaw_left").id), int(m.geom("jaw_right").id))
@@ -277,6 +281,8 @@ class MujocoBackend(Backend):
         if d.ncon == 0 and not self._touching:
             return
         now: set[tuple[int, int]] = set()
+        squeezed: set[tuple[int, int]] = set()  # a jaw's face pressing on it, not its edge
+        across = d.xmat[self._hand_body].reshape(3, 3)[:, 1]
         g1, g2 = d.contact.geom1[: d.ncon], d.contact.geom2[: d.ncon]
         for c, (a, b) in enumerate(zip(g1.tolist(), g2.tolist(), strict=True)):
             if a in self._gripper_geoms and b in self._obj_of_geom:
@@ -288,11 +294,14 @@ class MujocoBackend(Backend):
             if pair not in self._touching and pair not in now:
                 self._touch[pair[1]] = self._contact(c, t)
             now.add(pair)
+            if abs(float(d.contact.frame[c, :3] @ across)) > SQUEEZE_COS:
+                squeezed.add(pair)
         self._touching = now
-        # Held: between the jaws, touching both (not resting on top of closed jaws).
+        # Held: squeezed between the jaws' faces (not carried on their top edges).
         left, right = self._jaw_geoms
         apart = float(d.qpos[self._jaw_q[0]] + d.qpos[self._jaw_q[1]]) > HELD_MIN_OPENING_M
-        held = {i for (g, i) in now if g == left and (right, i) in now} if apart else set()
+        held = {i for (g, i) in squeezed if g == left and (right, i) in squeezed}
+        held = held if apart else set()
         for i in self._held - held:  # let go
             self._released.add(i)
             self._touch[i] = self._event("jaws_opened", i, t)

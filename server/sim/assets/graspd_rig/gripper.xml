@@ -23,12 +23,12 @@
             size="0.020 0.024 0.011" mass="0.3"/>
       <!-- Each jaw's inner face sits at y = +-q (q: its joint, half the opening). -->
       <body name="jaw_left">
-        <joint name="jaw_left" type="slide" axis="0 1 0" range="0 0.016" damping="0.5"/>
+        <joint name="jaw_left" type="slide" axis="0 1 0" range="0 0.017" damping="0.5"/>
         <geom name="jaw_left" class="gripper" type="box" pos="0 0.002 -0.009"
               size="0.017 0.002 0.009" mass="0.02"/>
       </body>
       <body name="jaw_right">
-        <joint name="jaw_right" type="slide" axis="0 -1 0" range="0 0.016" damping="0.5"/>
+        <joint name="jaw_right" type="slide" axis="0 -1 0" range="0 0.017" damping="0.5"/>
         <geom name="jaw_right" class="gripper" type="box" pos="0 -0.002 -0.009"
               size="0.017 0.002 0.009" mass="0.02"/>
       </body>
@@ -36,10 +36,15 @@
   </worldbody>
   <equality>
     <weld name="hand" body1="hand" body2="gripper_target" solref="0.004 1"/>
+    <!-- One motor drives both jaws through a rack and pinion: they stay symmetric about P,
+         so closing jaws centre what they close on (two force-limited servos alone would
+         hold an object wherever both happened to meet it). -->
+    <joint name="jaws_coupled" joint1="jaw_right" joint2="jaw_left" polycoef="0 1 0 0 0"
+           solref="0.004 1"/>
   </equality>
   <actuator>
-    <!-- The jaw motor drives both jaws to the same half-opening (its rack and pinion), as
-         a position servo with a force limit per jaw (README.md: why 1 N). -->
+    <!-- The jaw motor: a position servo per jaw on the half-opening, with a force limit
+         (README.md: why 1 N); the coupling above carries only their difference. -->
     <position name="jaw_left" joint="jaw_left" kp="2000" dampratio="1" ctrlrange="0 0.016"
               forcerange="-1 1"/>
     <position name="jaw_right" joint="jaw_right" kp="2000" dampratio="1" ctrlrange="0 0.016"
