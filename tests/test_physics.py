@@ -53,17 +53,17 @@ async def settle_vergence(ctl: ControlService, max_moves: int = 8) -> int:
 
 def assert_drawn_at(r: SimRig, surface: np.ndarray) -> None:
     """Each camera's object pixels span the image of these surface points (where MuJoCo has
-    the object), to 1.5 px, within the frame."""
+    the object), to 1.5 px. The heads are pointed at it first (a push can take it to the
+    frame's edge; that the vergence loop follows it is a test of its own)."""
+    r.initialize()
     for side in CAMERAS:
         _, lab = r.render(side, labels=True, noise=False)
         assert lab is not None
         vs, us = np.nonzero((lab == LABEL_OBJECT_TOP) | (lab == LABEL_OBJECT_SIDE))
         assert us.size > 20, f"{side}: the object is not in view"
         uv = r.world.camera(side).project(surface)
-        h, w = lab.shape
         seen = np.array([us.min(), vs.min(), us.max(), vs.max()], float)
-        lo, hi = np.array([0.0, 0.0]), np.array([w - 1.0, h - 1.0])
-        truth = np.concatenate([np.clip(uv.min(axis=0), lo, hi), np.clip(uv.max(axis=0), lo, hi)])
+        truth = np.concatenate([uv.min(axis=0), uv.max(axis=0)])
         assert np.abs(seen - truth).max() <= 1.5, f"{side}: drawn {seen}, MuJoCo {truth}"
 
 

@@ -69,6 +69,8 @@ class Backend(ABC):
         self._anchor = (clock.now(), 0.0)
         """(wall, device) instants device time is reckoned from at the current time scale."""
         self._axes: dict[str, Axis] = {}
+        self.stepping = False
+        """The world is being moved through device time (by the thread holding ``lock``)."""
         self.lock = threading.RLock()
         """Held while reading or changing the world: the cameras read it from their threads."""
         self._gripper: tuple[list[Axis], Axis, PoseFn] | None = None
@@ -99,6 +101,7 @@ class Backend(ABC):
             for m, start in zip(moves, starts, strict=True):
                 m.axis.move = Trapezoid(start, m.target, m.speed, m.accel, t)
             self._commanded([m.axis for m in moves])
+            self._done_at_once()
 
     def hold(self, axis: Axis) -> None:
         """Stop an axis where it is now."""
@@ -106,11 +109,13 @@ class Backend(ABC):
             p = self.position(axis)
             axis.move = Trapezoid(p, p, 0.0, 0.0, self.now())
             self._commanded([axis])
+            self._done_at_once()
 
     def teleport(self, axis: Axis, position: float) -> None:
         with self.lock:
             axis.move = Trapezoid(position, position, 0.0, 0.0, self.now())
             self._teleported(axis)
+            self._done_at_once()
 
     def position(self, axis: Axis) -> float:
         """Where the world has the joint now (kinematic: its commanded profile)."""
@@ -132,8 +137,18 @@ class Backend(ABC):
                 wall, device = self._anchor
                 target = max(self.t, device + (self.clock.now() - wall) / scale)
             if target > self.t:
-                self.advance(target - self.t)
+                self.stepping = True
+                try:
+                    self.advance(target - self.t)
+                finally:
+                    self.stepping = False
             return self.t
+
+    def _done_at_once(self) -> None:
+        """At time scale 0 a move is over as it is given: the world goes through it now, in
+        the commanding thread, so that no camera ever finds it given but not yet made."""
+        if self.clock.time_scale == 0:
+            self.now()
 
     def _reanchor(self) -> None:
         self._anchor = (self.clock.now(), self.t)

@@ -107,7 +107,8 @@ class MujocoBackend(Backend):
         self._jaw_geoms = (int(m.geom("jaw_left").id), int(m.geom("jaw_right").id))
         self._obj_of_geom = {g: i for i, g in enumerate(self._built.object_geoms)}
         self._obj_v = [int(m.jnt_dofadr[m.body_jntadr[b]]) for b in self._built.object_bodies]
-        self._place_gripper(self.t, jaws)
+        if self._gripper is not None:
+            self._place_gripper(self._arm_at(self.t), jaws)
         mujoco.mj_forward(m, d)
         self._touching, self._held, self._released, self._touch = set(), set(), set(), {}
         self._segments.clear()
@@ -154,12 +155,11 @@ class MujocoBackend(Backend):
         self._segments.clear()
         self._steps = None
 
-    def _place_gripper(self, t: float, jaws: tuple[float, float] | None = None) -> None:
-        """Put the hand and the jaws where the arm has them at ``t``, at rest."""
+    def _place_gripper(self, pose: _Pose, jaws: tuple[float, float] | None = None) -> None:
+        """Put the hand and the jaws where the arm has them (``pose``), at rest."""
         d = self._data
         if d is None or self._gripper is None:
             return
-        pose = self._arm_at(t)
         p, quat, half = pose.p, pose.quat, pose.half
         d.mocap_pos[self._mocap], d.mocap_quat[self._mocap] = p, quat
         d.qpos[self._hand_q : self._hand_q + 3] = p
@@ -172,7 +172,7 @@ class MujocoBackend(Backend):
     def attach_gripper(self, joints: list[Axis], jaw: Axis, pose: PoseFn) -> None:
         super().attach_gripper(joints, jaw, pose)
         if self._data is not None:
-            self._place_gripper(self.t)
+            self._place_gripper(self._arm_at(self.t))
 
     def _drive(self, k: int) -> None:
         """Mocap and jaw targets at step ``k``, between its segment's ends."""
@@ -194,32 +194,50 @@ class MujocoBackend(Backend):
     # -- time --------------------------------------------------------------------------------
 
     def advance(self, dt: float) -> None:
+        """Whole 20 ms segments of the grid up to ``t + dt``, each stepped or, where nothing
+        can happen in it, jumped: what happens depends on the grid, not on how the world
+        was looked at. (At time scale 0 device time moves in whole segments; at real speed
+        the world's objects may lag the arm by part of one.)"""
         m, d = self._ensure()
         target = self.t + dt
         h = m.opt.timestep
-        if self._quiet(target):
-            self._k = max(self._k, math.floor(target / h))
-            self.t = target
-            return
-        while (self._k + 1) * h <= target + 1e-12:
-            self._k += 1
-            if self._gripper is not None:
-                self._drive(self._k)
-            mujoco.mj_step(m, d)
-            if self._k % OBSERVE_EVERY == 0:
-                self._observe(self._k * h)
+        while (self._k + POSE_EVERY) * h <= target + 1e-9:
+            seg = self._k // POSE_EVERY
+            last = math.floor((target + 1e-9) / h) // POSE_EVERY - 1  # the last whole one
+            quiet = self._quiet(seg, last)
+            if quiet:
+                self._k += quiet * POSE_EVERY
+                continue
+            for _ in range(POSE_EVERY):
+                self._k += 1
+                if self._gripper is not None:
+                    self._drive(self._k)
+                mujoco.mj_step(m, d)
+                if self._k % OBSERVE_EVERY == 0:
+                    self._observe(self._k * h)
+            self._asleep = self._at_rest()
+            for i in list(self._released):
+                if self._asleep:  # put down: where it now rests is its place
+                    self._rest[i] = self.object_pose(i).base_mm
+                    self._released.discard(i)
         self.t = target
-        self._asleep = self._at_rest()
-        for i in list(self._released):
-            if self._asleep:  # put down: where it now rests is its place
-                self._rest[i] = self.object_pose(i).base_mm
-                self._released.discard(i)
+
+    def horizon(self) -> float:
+        # At time scale 0 the world runs to the end of the segment a move ends in.
+        seg = POSE_EVERY * (self._built.model.opt.timestep if self._built else 0.002)
+        end = super().horizon()
+        rounded = math.ceil(end / seg) * seg
+        return rounded if rounded >= end else rounded + seg  # never short of a move's end
 
     def now(self) -> float:
         with self.lock:
             t = super().now()
             if self.clock.time_scale == 0 and not self._asleep:
-                self._come_to_rest()
+                self.stepping = True
+                try:
+                    self._come_to_rest()
+                finally:
+                    self.stepping = False
             return max(t, self.t)
 
     def settle(self) -> None:
@@ -230,48 +248,53 @@ class MujocoBackend(Backend):
     def _come_to_rest(self) -> None:
         """At time scale 0 a look finds the world at rest: it runs on until it is."""
         end = self.t + REST_MAX_S
+        seg = POSE_EVERY * (self._built.model.opt.timestep if self._built else 0.002)
         while not self._asleep and self.t < end:
-            self.advance(0.05)
+            self.advance(3 * seg)
 
     def _at_rest(self) -> bool:
         d = self._data
         assert d is not None
         return all(np.max(np.abs(d.qvel[v : v + 6])) < REST_SPEED for v in self._obj_v)
 
-    def _quiet(self, target: float) -> bool:
-        """Nothing can happen until ``target``: all at rest and the gripper still or clear."""
-        if self._gripper is None:
-            return self._asleep
-        if not self.objects:
-            self._place_gripper(target)
-            return True
-        if not self._asleep:
-            return False
-        joints, jaw, _ = self._gripper
-        if all(a.move.end() <= self.t for a in [*joints, jaw]):
-            if not self._touching:  # free jaws end where they were sent
-                self._place_gripper(target)
-            return True
-        d = self._data
-        assert d is not None and self._built is not None
+    def _quiet(self, seg: int, last: int) -> int:
+        """How many segments from ``seg`` (to ``last`` at most) nothing can happen in: all
+        at rest and the gripper still or clear of every object. The gripper is put where
+        the last of them ends."""
+        assert self._built is not None and self._data is not None
         h = self._built.model.opt.timestep * POSE_EVERY
-        poses = [self._segment(s) for s in range(int(self.t // h), int(target // h) + 2)]
-        p = np.array([x.p for x in poses]) / MM  # S x 3
-        rot = np.array([x.rot for x in poses])  # S x 3 x 3
-        lo, hi = REACH_MM
+        n = last - seg + 1
+        if self._gripper is None:
+            return n if self._asleep else 0
+        if not self.objects:
+            self._place_gripper(self._segment(last + 1))
+            return n
+        if not self._asleep:
+            return 0
+        joints, jaw, _ = self._gripper
+        if all(a.move.end() <= seg * h for a in [*joints, jaw]):
+            if not self._touching:  # free jaws end where they were sent
+                self._place_gripper(self._segment(last + 1))
+            return n
+        poses = [self._segment(s) for s in range(seg, last + 2)]
+        p = np.array([x.p for x in poses]) / MM  # S + 1 segment ends, mm
+        rot = np.array([x.rot for x in poses])
         # Between two samples the box moves as P does, plus its turn: only about the base's
         # axis (a joint-interpolated move keeps pitch and roll, sums of joint angles), which
         # moves its far corner (60 mm from P) by at most half P's way, P being 120 mm or more
         # from the axis (the arm's workspace); counted as 2 x in all.
-        step = 2.0 * float(np.max(np.linalg.norm(np.diff(p, axis=0), axis=1), initial=0.0))
+        step = 2.0 * np.linalg.norm(np.diff(p, axis=0), axis=1)  # per segment
+        lo, hi = REACH_MM
+        clear = np.ones(n, bool)
         for b, obj in zip(self._built.object_bodies, self.objects, strict=True):
-            e = np.einsum("sji,sj->si", rot, d.xpos[b] / MM - p)  # centre in the gripper frame
+            e = np.einsum("sji,sj->si", rot, self._data.xpos[b] / MM - p)  # in the gripper frame
             gap = np.linalg.norm(np.maximum(np.maximum(lo - e, e - hi), 0.0), axis=1)
-            radius = math.hypot(obj.half_width, obj.height / 2)
-            if np.any(gap < MARGIN_MM + step + radius):
-                return False
-        self._place_gripper(target)
-        return True
+            free = gap - MARGIN_MM - math.hypot(obj.half_width, obj.height / 2)
+            clear &= (free[:-1] > step) & (free[1:] > step)
+        quiet = n if clear.all() else int(np.argmin(clear))
+        if quiet:
+            self._place_gripper(poses[quiet])
+        return quiet
 
     # -- contacts and states -------------------------------------------------------------------
 

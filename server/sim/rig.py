@@ -237,8 +237,8 @@ class SimRig:
     # -- cameras -------------------------------------------------------------------------------
 
     def render(self, side: str, *, labels: bool = False, noise: bool = True):
-        cam = self.world.camera(side)
-        return self.renderers[side].render(cam, self.world.solids(), labels=labels, noise=noise)
+        cam, solids = self.world.view(side)
+        return self.renderers[side].render(cam, solids, labels=labels, noise=noise)
 
     def camera_frame(self, side: str) -> np.ndarray | None:
         """A frame as the grabber gets it (camera faults applied); None: no frame."""
@@ -261,7 +261,7 @@ class SimRig:
         if worker is None:
             return None
         try:
-            return worker.render(side, self.world.camera(side), self.world.solids())
+            return worker.render(side, *self.world.view(side))
         except RenderWorkerError as e:
             # The cameras must not die with a helper process: render here from now on (said
             # once: the other camera's thread may find the worker gone too).

@@ -57,12 +57,29 @@ class World:
     ptu_right: PtuLike
     stand: StandLike
     gripper: GripperGeometry = field(default_factory=GripperGeometry)
+    _views: dict[str, tuple[Camera, list[Solid]]] = field(default_factory=dict, repr=False)
 
     @property
     def objects(self) -> list[SceneObject]:
         return self.backend.objects
 
     # -- cameras -----------------------------------------------------------------------------
+
+    def view(self, side: str) -> tuple[Camera, list[Solid]]:
+        """What a camera sees now. While another thread is moving the world through a step
+        of device time, the view as it was before (a frame taken then shows the rig as it
+        was at its exposure), instead of waiting for the step."""
+        if not self.backend.lock.acquire(blocking=False):
+            last = self._views.get(side)
+            if last is not None and self.backend.stepping:
+                return last
+            self.backend.lock.acquire()
+        try:
+            view = (self.camera(side), self.solids())
+        finally:
+            self.backend.lock.release()
+        self._views[side] = view
+        return view
 
     def camera(self, side: str) -> Camera:
         ptu = self.ptu_left if side == "left" else self.ptu_right
