@@ -54,7 +54,7 @@ async def test_a_registered_arm_type_is_driven_through_a_grasp(fake_arm_type: No
         # Driven through the contract, the fake's own answers included.
         assert {"move_by", "gripper_yaw_rad", "search_poses"} <= set(arm.calls)
         assert any(c.startswith("set_jaw") for c in arm.calls)
-        assert sup.rig.truth()["object"]["held"]
+        assert sup.rig.truth().objects[0].held
 
 
 async def test_the_lookup_by_name_and_contract_says_what_is_missing() -> None:

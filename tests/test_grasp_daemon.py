@@ -141,6 +141,6 @@ async def test_an_object_outside_the_views_is_found_and_grasped(daemon, where) -
     unsubscribe()
     assert record.outcome == Outcome.SUCCEEDED, record.reason
     assert phases[0] == "acquiring" and phases[-1] != "acquiring"
-    truth = sup.rig.truth()["object"]
-    assert truth["held"]  # the object that was out of view, by the simulator's truth
-    assert truth["base_mm"][:2] == pytest.approx(list(where), abs=5.0)
+    truth = sup.rig.truth().objects[0]
+    assert truth.held  # the object that was out of view, by the simulator's truth
+    assert truth.base_mm[:2] == pytest.approx(list(where), abs=5.0)
