@@ -360,6 +360,26 @@ def test_a_login_after_a_grasp_shows_no_error(browser: Browser, daemon: Daemon) 
     assert browser.errors == []
 
 
+def test_the_device_panels_are_built_from_the_state(browser: Browser, daemon: Daemon) -> None:
+    page = browser.page
+    movers = [n for n, d in daemon.get("state")["devices"].items() if d["kind"] != "camera"]
+    page.wait_for_selector(f'#device-tabs [data-tab="{movers[-1]}"]')
+    tabs = page.eval_on_selector_all(
+        "#device-tabs [data-tab]:not(#sim-tab)", "els => els.map(e => e.dataset.tab)"
+    )
+    assert tabs == movers
+    panels = page.eval_on_selector_all(
+        ".devices > .tab-panel.device", "els => els.map(e => e.dataset.device)"
+    )
+    assert panels == movers
+    # Each panel's jogs address its own device: the PTUs' by their side.
+    sides = page.eval_on_selector_all(
+        '[data-panel="ptu_right"] [data-ptu]', "els => [...new Set(els.map(e => e.dataset.ptu))]"
+    )
+    assert sides == ["right"]
+    assert browser.errors == []
+
+
 def test_the_dashboard_screenshot(browser: Browser, daemon: Daemon, tmp_path: Path) -> None:
     shot = Path(os.environ.get(SCREENSHOT_ENV) or tmp_path / "dashboard.png")
     page = browser.page
@@ -567,7 +587,8 @@ def test_the_simulator_panel_places_disturbs_and_switches_faults(
         page.fill(f"#sim-object input[name={name}]", value)
     page.click("#sim-object button[type=submit]")
     until(
-        lambda: daemon.get("sim/truth")["object"]["base_mm"] == [290.0, 20.0, 0.0],
+        # Where MuJoCo has it: resting on the table, a contact's depth (microns) into it.
+        lambda: math.dist(daemon.get("sim/truth")["object"]["base_mm"], (290.0, 20.0, 0.0)) < 0.1,
         5, "the object placed",
     )  # fmt: skip
 

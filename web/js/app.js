@@ -146,10 +146,12 @@ function render() {
   $("#reset").classList.toggle("attention", !!estop.latched || faulted.length > 0);
 
   renderChips(devices);
-  const jaws = devices.arm?.info?.jaw_range_mm;
-  if (jaws) [$("#jaw-width").min, $("#jaw-width").max] = jaws.map(String);  // the device's own range
   renderOverview(devices);
-  for (const name of ["ptu_left", "ptu_right", "stand", "arm"]) renderDevice(name, devices[name]);
+  ensurePanels(devices);
+  const jaws = devices.arm?.info?.jaw_range_mm;
+  const width = $("#jaw-width");
+  if (jaws && width) [width.min, width.max] = jaws.map(String); // the device's own range
+  for (const [name, d] of Object.entries(devices)) if (d.kind !== "camera") renderDevice(name, d);
   for (const side of ["left", "right"]) renderCamera(side, devices[`camera_${side}`]);
 
   const verg = $("#vergence");
@@ -208,6 +210,57 @@ function renderOverview(devices) {
     const fault = d.fault || (d.last_fault ? `last: ${d.last_fault.message}` : "—");
     row.children[3].textContent = fault;
     row.children[3].title = fault;
+  }
+}
+
+// -- device panels, built from the state -------------------------------------------------------
+
+const panelNames = [];
+
+function panelLabel(name, d) {
+  if (d.kind === "ptu") return `PTU ${name.replace(/^ptu_/, "").replace(/_/g, " ")}`;
+  if (d.kind === "stand" || d.kind === "arm") return d.kind[0].toUpperCase() + d.kind.slice(1);
+  return name.replace(/_/g, " ");
+}
+
+/** One panel and tab per moving device in the state, from its kind's template. */
+function ensurePanels(devices) {
+  const card = $("#device-tabs").closest(".card");
+  const simPanel = card.querySelector(':scope > .tab-panel[data-panel="sim"]');
+  for (const [name, d] of Object.entries(devices)) {
+    if (d.kind === "camera" || panelNames.includes(name)) continue;
+    const template = $(`#panel-${d.kind}`) || $("#panel-generic");
+    const panel = template.content.firstElementChild.cloneNode(true);
+    panel.dataset.panel = name;
+    panel.dataset.device = name;
+    for (const el of panel.querySelectorAll("[data-ptu]")) el.dataset.ptu = name.replace(/^ptu_/, "");
+    const generic = panel.querySelector(".readout.generic");
+    if (generic) {
+      for (const key of Object.keys(d.position || {})) {
+        const cell = document.createElement("div");
+        const small = document.createElement("small");
+        small.textContent = key;
+        const b = document.createElement("b");
+        b.dataset.pos = key;
+        b.textContent = "—";
+        cell.append(small, b);
+        generic.append(cell);
+      }
+    }
+    card.insertBefore(panel, simPanel);
+    const tab = document.createElement("button");
+    tab.type = "button";
+    tab.setAttribute("role", "tab");
+    tab.dataset.tab = name;
+    tab.innerHTML = '<i class="dot"></i>';
+    tab.append(panelLabel(name, d));
+    tab.addEventListener("click", () => selectTab("devices", name));
+    $("#device-tabs").insertBefore(tab, $("#sim-tab"));
+    buildSteps(panel);
+    bindJogs(panel);
+    if (d.kind === "arm") bindJaws(panel);
+    panelNames.push(name);
+    if (panelNames.length === 1) selectTab("devices", name);
   }
 }
 
@@ -584,28 +637,28 @@ async function jogMove(device, path, body) {
   return r;
 }
 
-function bindJogs() {
-  for (const btn of $$("[data-ptu]")) {
+function bindJogs(root) {
+  for (const btn of root.querySelectorAll("[data-ptu]")) {
     const { ptu, axis } = btn.dataset;
     const sign = Number(btn.dataset.sign);
     bindJog(btn, () => jogMove(`ptu_${ptu}`, `ptu/${ptu}/move_by`, { [axis]: sign * currentStep("deg") }));
   }
-  for (const btn of $$("[data-stand]")) {
+  for (const btn of root.querySelectorAll("[data-stand]")) {
     const axis = btn.dataset.stand;
     const sign = Number(btn.dataset.sign);
     bindJog(btn, () => jogMove("stand", "stand/move_by", { [axis]: sign * currentStep("mm-stand") }));
   }
-  for (const btn of $$("[data-arm]")) {
+  for (const btn of root.querySelectorAll("[data-arm]")) {
     const axis = btn.dataset.arm;
     const sign = Number(btn.dataset.sign);
     bindJog(btn, () => jogMove("arm", "arm/move_by", { [axis]: sign * currentStep("mm-arm") }));
   }
 }
 
-function buildSteps() {
+function buildSteps(root) {
   const saved = JSON.parse(localStorage.getItem("graspd.steps") || "{}");
   Object.assign(steps, saved);
-  for (const seg of $$(".seg.step")) {
+  for (const seg of root.querySelectorAll(".seg.step")) {
     const unit = seg.dataset.unit;
     const suffix = unit === "deg" ? "°" : " mm";
     for (const v of STEPS[unit]) {
@@ -673,12 +726,6 @@ function bindCommands() {
     const on = !(rig && rig.control && rig.control.vergence === true);
     act(`Vergence ${on ? "on" : "off"}`, () => api.post("vergence", { on }));
   });
-  $("#jaw-open").addEventListener("click", () => act("Jaws open", () => api.post("arm/jaw/open")));
-  $("#jaw-close").addEventListener("click", () => act("Jaws close", () => api.post("arm/jaw/close")));
-  $("#jaw-set").addEventListener("click", () => {
-    const mm = Number($("#jaw-width").value);
-    act(`Jaws to ${mm} mm`, () => api.post("arm/jaw", { mm }));
-  });
   $("#log-clear").addEventListener("click", () => $("#log").replaceChildren());
   for (const b of $$("#log-filter button")) {
     b.addEventListener("click", () => {
@@ -689,6 +736,15 @@ function bindCommands() {
 }
 
 // -- tabs, the 3-D view ------------------------------------------------------------------------
+
+function bindJaws(root) {
+  root.querySelector("#jaw-open").addEventListener("click", () => act("Jaws open", () => api.post("arm/jaw/open")));
+  root.querySelector("#jaw-close").addEventListener("click", () => act("Jaws close", () => api.post("arm/jaw/close")));
+  root.querySelector("#jaw-set").addEventListener("click", () => {
+    const mm = Number(root.querySelector("#jaw-width").value);
+    act(`Jaws to ${mm} mm`, () => api.post("arm/jaw", { mm }));
+  });
+}
 
 function selectTab(group, name) {
   const tabs = $(`[data-tabs="${group}"]`);
@@ -923,8 +979,6 @@ async function loadConfig() {
 async function main() {
   window.graspd = { api, socket, estopSentAt: null, state: () => rig, grasp: () => grasp, plots: null };
   bindTabs();
-  buildSteps();
-  bindJogs();
   bindCommands();
   bindSim();
   bindLogin();
