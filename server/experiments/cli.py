@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -33,6 +34,12 @@ def add_experiment_parser(sub: Subparsers[argparse.ArgumentParser], parents: lis
             help=f"comma-separated subset of {','.join(ALL)}, or all (default)",
         )
         k.add_argument("--scenario", metavar="FILE", help="TOML overriding ranges and protocol")
+        k.add_argument(
+            "--gain",
+            type=float,
+            metavar="K",
+            help="one proportional gain (eq 8's K_x = K_y = K_z) for every method",
+        )
         k.add_argument("--json", metavar="PATH", help="write summary and every trial here")
         k.add_argument("--plot", metavar="DIR", help="write approach curves (PNG) here")
         k.add_argument("--workers", type=int, default=1, metavar="K", help="local worker processes")
@@ -93,6 +100,14 @@ def main_experiment(args: argparse.Namespace) -> int:
     except ConfigError as e:
         print(f"graspd: {e}", file=sys.stderr)
         return 2
+    if args.gain is not None:
+        if not 0 < args.gain <= 1.5:
+            print("graspd: --gain must be in (0, 1.5]", file=sys.stderr)
+            return 2
+        k = (args.gain,) * 3
+        scenario = dataclasses.replace(
+            scenario, protocol=dataclasses.replace(scenario.protocol, gains=k, gains_ours=k)
+        )
     methods = _methods(args.method)
     kinds: list[str | None] = [None]
     if args.experiment == "disturbance":

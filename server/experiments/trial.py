@@ -50,6 +50,8 @@ class TrialResult:
     repetitions: int
     wall_s: float
     curve: list[list[float]] = field(default_factory=list)
+    gain: float | None = None
+    """K of eq 8 the trial ran with (K_x = K_y = K_z), so that every table can say it."""
     """Per repetition, the true per-axis distance |reference − P| (x, y, z), mm."""
 
     def as_dict(self) -> dict[str, Any]:
@@ -204,4 +206,5 @@ async def _run_trial(
         repetitions=len(record.repetitions),
         wall_s=time.monotonic() - t0,
         curve=curve,
+        gain=k_x,
     )
