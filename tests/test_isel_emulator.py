@@ -131,7 +131,7 @@ async def test_eight_number_form(make: MakeRig) -> None:
     # Relative: the 4th pair is the second z slot, run after the first part.
     assert await ask(line, b"@0A1000,2000,0,2000,500,2000,-200,1000\r") == b"0"
     assert emu.axes_mm() == (10.0, 0.0, 3.0)
-    # Absolute: the 4th pair is accepted and ignored (RIG.md's trailing ",0,30").
+    # Absolute: the 4th pair is accepted and ignored (docs/rig.md's trailing ",0,30").
     assert await ask(line, b"@0M2000,2000,3000,2000,4000,2000,0,30\r") == b"0"
     assert emu.axes_mm() == (20.0, 30.0, 40.0)
 

@@ -158,7 +158,7 @@ def edge_margin_mm(target: tuple[float, ...]) -> float:
 
 UNIT_EDGE_MM = 4.0
 """The unit may refuse a target this close to the workspace's edge: it checks the pose its
-encoder counts make (RIG.md: about 3.5 mm resolution at full stretch), not the one sent."""
+encoder counts make (docs/rig.md: about 3.5 mm resolution at full stretch), not the one sent."""
 
 
 class UnitRefusals:

@@ -131,7 +131,7 @@ def sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Sim]:
 
 @contextlib.contextmanager
 def port(path: str) -> Iterator[serial.Serial]:
-    # The emulators' ptys run 8N1 whatever the real device's framing (see RIG.md).
+    # The emulators' ptys run 8N1 whatever the real device's framing (see docs/rig.md).
     with serial.Serial(path, 9600, bytesize=8, parity="N", stopbits=1, timeout=2) as ser:
         ser.reset_input_buffer()
         yield ser

@@ -17,7 +17,7 @@ BASELINE = "paper"
 BOOTSTRAP_SEED = 20260
 """The bootstrap's own seed: a summary is a function of its trials alone."""
 
-# The paper's Table 1 (also in RIG.md): success, mean error (mm), mean repetitions; n = 20.
+# The paper's Table 1 (also in docs/rig.md): success, mean error (mm), mean repetitions; n = 20.
 PAPER_TABLE1 = {
     (0.0, 5.0): (0.95, 1.8, 7.5),
     (13.0, 17.0): (0.60, 1.9, 6.2),

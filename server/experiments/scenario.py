@@ -68,7 +68,7 @@ class Ranges:
 
 @dataclass(frozen=True)
 class ProtocolConfig:
-    """The paper's protocol (RIG.md, "The experiment")."""
+    """The paper's protocol (docs/rig.md, "The experiment")."""
 
     delta_ranges_deg: list[Span] = field(default_factory=lambda: [(0, 5), (13, 17), (23, 27)])
     """Ranges of the inclination δ, set by where the stand stands."""

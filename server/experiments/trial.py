@@ -74,7 +74,7 @@ def make_rig(spec: TrialSpec, physics: str | None = None) -> SimRig:
 
 
 def reference_point(truth: Truth, d_x_mm: float) -> np.ndarray:
-    """D_x before the object's true centre of gravity, toward the base (RIG.md)."""
+    """D_x before the object's true centre of gravity, toward the base (docs/rig.md)."""
     assert truth.target is not None
     o = np.array(truth.target.centroid_mm)
     u = np.array([o[0], o[1], 0.0]) / math.hypot(o[0], o[1])

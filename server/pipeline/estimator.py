@@ -20,7 +20,7 @@ IMAGE_CENTRE = np.array([384.0, 288.0, 384.0, 288.0])
 
 @dataclass(frozen=True)
 class StereoObservation:
-    """What the controller knows at one instant (RIG.md, "What the controller may know")."""
+    """What the controller knows at one instant (docs/rig.md, "What the controller may know")."""
 
     left: ImageFeatures
     right: ImageFeatures

@@ -9,7 +9,7 @@ separation onto the line Σ ∩ Π (eq 4). Eqs 5–7 give the x, y, z contributi
 
 The paper gives the contributions as magnitudes ("the sign of a particular segment depends
 on the mutual positions of points P and O"); the signs here follow the head's geometry
-(RIG.md: d = (sin ϑ, cos ϑ sin φ, −cos ϑ cos φ) in the stand frame, image up = +x,
+(docs/rig.md: d = (sin ϑ, cos ϑ sin φ, −cos ϑ cos φ) in the stand frame, image up = +x,
 image left = +y); p is measured toward the other camera (as Θ is), and o positive away
 from the camera. The stand frame is taken as the robot frame, as the paper does ("the
 baseline LR is nearly parallel to the y axis").
@@ -158,7 +158,7 @@ def control_step(
 ) -> np.ndarray:
     """Eq 8: Δx = K_x(Δx_o + Δx_h + Δx_v − D_x), Δy = K_y(...), Δz = K_z(...).
 
-    D_x is taken toward the base along the gripper's axis (RIG.md), ``radial`` its unit
+    D_x is taken toward the base along the gripper's axis (docs/rig.md), ``radial`` its unit
     horizontal direction.
     """
     return np.asarray(gains) * (displacement - d_x * radial)

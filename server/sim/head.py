@@ -1,4 +1,4 @@
-"""The active stereo head: ISEL stand plus two pan-tilt units, as RIG.md fixes them.
+"""The active stereo head: ISEL stand plus two pan-tilt units, as docs/rig.md fixes them.
 
 Stand frame S: y along the baseline, z up; placed near the robot frame R with a small yaw.
 Each pan axis is fixed, horizontal and perpendicular to the baseline (S's x axis); the tilt
@@ -56,7 +56,7 @@ class HeadParams:
 
 
 def optical_axis_in_stand(pan: float, tilt: float) -> np.ndarray:
-    """d = (sin ϑ, cos ϑ sin φ, −cos ϑ cos φ) (RIG.md)."""
+    """d = (sin ϑ, cos ϑ sin φ, −cos ϑ cos φ) (docs/rig.md)."""
     return np.asarray(rot_x(pan) @ rot_y(-tilt) @ np.array([0.0, 0.0, -1.0]))
 
 

@@ -1,6 +1,6 @@
 """What the cameras see, as convex solids in the robot frame.
 
-The scene follows RIG.md's segmentation brief: a dark table and arm, black jaws with white
+The scene follows docs/rig.md's segmentation brief: a dark table and arm, black jaws with white
 stripes on their top edges, a bright object on a thin dark post (the pedestal that sets its
 height), and optional bright distractors larger than the object.
 """

@@ -41,7 +41,7 @@ if TYPE_CHECKING:
     from server.sim.mjpeg import FrameProducer
     from server.sim.rig import SimRig
 
-DEFAULT_FPS = 25.0  # the cameras' frame rate (RIG.md)
+DEFAULT_FPS = 25.0  # the cameras' frame rate (docs/rig.md)
 SNAPSHOT_TIMEOUT_S = 2.0
 SHUTDOWN_TIMEOUT_S = 1.0  # open streams are ended by closing the producers first
 CAMERA_ROUTE = "/camera/{side:left|right}"

@@ -1,6 +1,6 @@
 """The contract every arm driver keeps: Cartesian moves of the gripper point P and the jaws.
 
-Units at this edge: millimetres and degrees, in the robot frame R (RIG.md). Cartesian
+Units at this edge: millimetres and degrees, in the robot frame R (docs/rig.md). Cartesian
 targets outside the workspace raise ``LimitError`` before anything is sent; a jaw opening
 outside the gripper's range is clipped, and the ``CommandResult`` says so.
 

@@ -4,7 +4,7 @@ Pure numpy, no I/O. The driver checks targets with it before sending them, and t
 simulator uses it twice: as the controller's model (targets -> joints, joints -> WH report)
 and, with small perturbations, as the real arm's truth (``server.sim.arm``).
 
-Frame R (RIG.md): origin at the arm base on the table, z up, x into the workspace, y left,
+Frame R (docs/rig.md): origin at the arm base on the table, z up, x into the workspace, y left,
 millimetres. Angles are radians here; degrees only at the device and API edges.
 
 Joints (all radians):
@@ -64,7 +64,7 @@ class ArmGeometry:
     joint_upper_deg: Joints5 = (150.0, 120.0, 0.0, 135.0, 180.0)
     """Upper joint limits q1..q5, degrees."""
     jaw_max_mm: float = 32.0
-    """Largest jaw opening (RIG.md: 0-32 mm)."""
+    """Largest jaw opening (docs/rig.md: 0-32 mm)."""
     stripe_length_mm: float = 32.0
     """Length G_l of the white stripe on each jaw's top edge (about the largest opening)."""
     jaw_depth_mm: float = 18.0

@@ -18,7 +18,7 @@ Protocol (parsing in ``isel_protocol``), one reply character per command:
 - ``@07`` initialise; every other command before it replies ``4``.
 - ``@0R<mask>`` reference run, axes in the hardware's order z, x, y, each at its reference
   speed (``@0d``) to its 0 switch; the counter is then 0. ``0`` when all have finished.
-- ``@0A`` / ``@0M`` move with 6 numbers (steps, speed per axis) or 8 (RIG.md's trailing
+- ``@0A`` / ``@0M`` move with 6 numbers (steps, speed per axis) or 8 (docs/rig.md's trailing
   ``,0,30``): the 4th pair is ISEL's second z slot, a further relative z move done after the
   first part for ``@0A``, ignored (but checked) for ``@0M``. The axes run simultaneously, each
   at its own speed, with a fixed ramp. ``0`` only when the motion has finished.

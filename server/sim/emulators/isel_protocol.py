@@ -12,7 +12,7 @@ Forms understood (device number 0, ``n`` a decimal integer, optional sign):
 - ``@0R<mask>``, ``@0n<mask>``: reference run, virtual zero; mask bits x=1, y=2, z=4.
 - ``@0A n,n,n,n,n,n[,n,n]``, ``@0M ...``: relative / absolute move, steps and speed per axis.
   With 3 axes ISEL gives z two slots (z1 then z2): the 7th and 8th numbers are that second
-  z slot (RIG.md's trailing ``,0,30``). 6 or 8 numbers are accepted.
+  z slot (docs/rig.md's trailing ``,0,30``). 6 or 8 numbers are accepted.
 - ``@0d n,n,n``: reference speeds; ``@0P``: position.
 
 Whitespace after the command letter and around numbers is tolerated. A command for another

@@ -1,7 +1,7 @@
 """Emulator of a Directed Perception PTU-46-17.5 pan-tilt unit, byte for byte.
 
 Wording and framing live in ``ptu_protocol``; this module holds the unit's state and what
-each command does to it. Behaviour RIG.md leaves open, as chosen here:
+each command does to it. Behaviour docs/rig.md leaves open, as chosen here:
 
 - power-up: echo on, verbose, immediate execution, independent control mode, soft limits
   enforced; speeds PS 1000, PA 2000, PB 100, PL 10, PU 6000 positions/sec (Tilt alike);

@@ -1,6 +1,6 @@
 """Framing and wording of the Directed Perception PTU-46 ASCII protocol, for the emulator.
 
-RIG.md fixes the framing and the verbose texts it spells out. Where it is silent this module
+docs/rig.md fixes the framing and the verbose texts it spells out. Where it is silent this module
 uses the real unit's wording as far as it is known (DP and FLIR manuals, drivers written
 against real units), and otherwise a choice of ours, marked "ours" below:
 

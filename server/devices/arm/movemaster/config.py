@@ -16,7 +16,7 @@ class ArmConfig:
     )
     """The port. A real Movemaster talks 9600 baud 7E2 (``bytesize=7, parity="E",
     stopbits=2``); the emulator's pty must stay 8N1, because a Linux pty cannot hold parity
-    (RIG.md): after the first open with even parity every reopen fails with EINVAL."""
+    (docs/rig.md): after the first open with even parity every reopen fails with EINVAL."""
     speed: int = 5
     """``SP`` level 0-9 sent after homing (each joint runs at (n + 1) / 10 of its top speed)."""
     timeout_s: float = 2.0
