@@ -1,10 +1,9 @@
 """The daemon's configuration: one TOML file, loaded strictly into typed dataclasses.
 
-``server.tables`` converts it (msgspec, strict) and refuses keys it does not know, naming
-the key, the table and the file. A section is a dataclass and a field of ``DaemonConfig``;
-a device is a ``[devices.<name>]`` table whose ``type`` (``server.devices.registry``) picks
-its settings dataclass and driver. The table's key is the device's name everywhere: in the
-API, the event log and the ports file.
+``server.tables`` converts it (msgspec, strict) and refuses unknown keys, naming key, table
+and file. A section is a dataclass and a field of ``DaemonConfig``; a ``[devices.<name>]``
+table's ``type`` (``server.devices.registry``) picks its settings and driver; the table's key
+is the device's name everywhere (API, event log, ports file).
 """
 
 from __future__ import annotations
@@ -43,8 +42,8 @@ class ServerConfig:
     """Loopback by default: the API moves a robot, so exposing it is a deliberate choice."""
     port: int = 8080
     token: str | None = None
-    """Mutating API requests must carry ``Authorization: Bearer <token>``. Unset: taken from
-    ``--token`` or ``GRASPD_TOKEN``, else generated and printed at start."""
+    """Mutating requests carry ``Authorization: Bearer <token>``. Unset: ``--token``,
+    ``GRASPD_TOKEN``, else one generated and printed at start."""
     protect_reads: bool = False
     """Require the token on read routes (state, events, streams) too."""
     cors_origins: list[str] = field(default_factory=list)
@@ -54,11 +53,9 @@ class ServerConfig:
     allowed_origins: list[str] = field(default_factory=list)
     """Origins besides the dashboard's own whose pages may open the websocket."""
     allowed_hosts: list[str] = field(default_factory=list)
-    """Host names the API answers to besides loopback names and IP addresses (DNS
-    rebinding: a page's own name pointed at this host is refused)."""
+    """Host names answered besides loopback names and IP addresses (against DNS rebinding)."""
     max_connections: int = 2048
-    """TCP connections held at once; beyond, the one idle longest is closed (the daemon
-    raises its soft descriptor limit for them, or holds fewer)."""
+    """TCP connections held at once; beyond, the one idle longest is closed."""
     max_websockets: int = 64
     """Websockets open at once (8 of them kept for sessions with the token)."""
 
@@ -66,22 +63,20 @@ class ServerConfig:
 @dataclass
 class RigConfig:
     simulated: bool = True
-    """Run the simulated rig inside the daemon (the default, so that nothing real moves by
-    accident). ``false``: drive the ports below, real hardware or a ``graspd sim``."""
+    """Run the simulated rig inside the daemon (so nothing real moves by accident); ``false``:
+    drive the ports below, real hardware or a ``graspd sim``."""
     seed: int = 0
     """Seed of the embedded simulated rig."""
     time_scale: float = 1.0
     """Device time to wall time of the embedded simulated rig (0.1: ten times faster)."""
     render_process: bool = True
-    """Render the embedded rig's camera frames in a worker process, as a real rig's come from
-    outside the daemon; ``false``: in the daemon's own threads, where the renderer's Python
-    holds the GIL the control loops need (tick jitter p99 about 5 ms against 1)."""
+    """Render the embedded rig's frames in a worker process, as a real rig's come from outside;
+    ``false``: in the daemon's threads, holding the GIL the loops need (jitter p99 5 ms, not 1)."""
     ports_file: str | None = None
     """JSON written by ``graspd sim``: its pty paths and camera URLs fill the serial ports and
     camera sources. Relative to the config file's folder; ``~`` and ``$VARS`` expand."""
     sim_control: str | None = field(default=None, init=False)
-    """The external simulator's control URL: from the ports file's ``control``, never set in
-    the file itself (not an ``__init__`` field, so the loader refuses the key)."""
+    """The external simulator's control URL, from the ports file only (the loader refuses it)."""
 
 
 def default_devices() -> dict[str, Any]:
@@ -113,16 +108,15 @@ class ControlConfig:
     max_repetitions: int = 30
     """The loop gives up after this many look-and-move steps."""
     watchdog_stall_s: float = 10.0
-    """A control loop that moves devices and does not look for this long is stuck: every
-    moving device is halted and latched. Longer than any one motion plus a look at the
-    configured speeds (an arm move at speed 5 takes at most about a second)."""
+    """A loop that moves devices and does not look for this long is stuck: every mover is
+    halted and latched. Longer than any motion plus a look (an arm move takes up to ~1 s)."""
 
 
 @dataclass
 class VizConfig:
     host: str | None = None
-    """The 3-D view's address; unset: where the API binds. The view has no token: another
-    address beyond loopback needs a [server] token (it shows the rig to whoever reaches it)."""
+    """The 3-D view's address; unset: where the API binds. It has no token of its own: an
+    address beyond loopback needs a [server] token."""
     port: int = 8081
     """0: no 3-D view."""
 
@@ -160,7 +154,7 @@ class DaemonConfig:
     recording: RecordingConfig = field(default_factory=RecordingConfig)
     foxglove: FoxgloveConfig = field(default_factory=FoxgloveConfig)
     path: str | None = field(default=None, init=False, compare=False)
-    """The file it was loaded from (None: built-in defaults); not a key of the file."""
+    """The file it was loaded from (None: built-in defaults); not a key."""
 
     def serial_configs(self) -> dict[str, SerialConfig]:
         """The devices on a serial line, by name."""
@@ -248,12 +242,9 @@ def _check_rig(config: DaemonConfig, data: Mapping[str, Any]) -> None:
         if rig.ports_file is not None:
             raise Invalid("[rig] has a ports_file but simulated = true; set simulated = false")
         given = [".".join(k[:-1]) for _, k in _port_keys(config) if _explicit(data, *k)]
-        if given:
-            # Ports given but simulated left at its default: most likely a forgotten line.
-            raise Invalid(
-                f"[{given[0]}] sets a port or source, but [rig] simulated is true (the default);"
-                " set simulated = false to use real ports"
-            )
+        if given:  # ports given, simulated left at its default: most likely a forgotten line
+            msg = f"[{given[0]}] sets a port or source, but [rig] simulated is true (the default)"
+            raise Invalid(msg + "; set simulated = false to use real ports")
         return
     if rig.ports_file is None:
         for name, serial in config.serial_configs().items():
@@ -271,13 +262,10 @@ def on_ports(config: DaemonConfig, ports: Mapping[str, str]) -> DaemonConfig:
             cfg.serial, port=ports[name], bytesize=8, parity="N", stopbits=1
         )
         devices[name] = dataclasses.replace(cfg, serial=serial)
+    cams = config.cameras
     sources = {s: ports[camera_name(s)] for s in CAMERA_SIDES if camera_name(s) in ports}
-    cameras = dataclasses.replace(
-        config.cameras,
-        **{
-            s: dataclasses.replace(getattr(config.cameras, s), source=v) for s, v in sources.items()
-        },
-    )
+    moved = {s: dataclasses.replace(getattr(cams, s), source=v) for s, v in sources.items()}
+    cameras = dataclasses.replace(cams, **moved)
     out = dataclasses.replace(config, devices=devices, cameras=cameras)
     out.path = config.path  # not an __init__ field: replace does not carry it
     return out
