@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from server.devices import names
+from server.devices.camera.frame import CCIR_SIZE
 from server.sim.backend import Backend
 from server.sim.clock import SimClock
 from server.sim.emulators.isel import IselEmulator
@@ -44,7 +46,7 @@ from server.sim.truth import Truth
 from server.sim.world import World
 
 log = logging.getLogger("graspd.sim.rig")
-SERIAL_DEVICES = ("ptu_left", "ptu_right", "stand", "arm")
+SERIAL_DEVICES = names.SERIAL
 CAMERAS = ("left", "right")
 PHYSICS = ("mujoco", "kinematic")
 DEFAULT_PHYSICS = "mujoco"
@@ -103,7 +105,8 @@ class SimRig:
         self.camera_seeds = {side: s[f"camera_{side}"] for side in CAMERAS}
         """Each camera's renderer seed (its table texture and noise), wherever it renders."""
         self.renderers = {
-            side: Renderer(768, 576, self.imaging, seed=s) for side, s in self.camera_seeds.items()
+            side: Renderer(*CCIR_SIZE, self.imaging, seed=s)
+            for side, s in self.camera_seeds.items()
         }
         self.render_process = render_process
         self._worker: RenderWorker | None = None
@@ -127,7 +130,7 @@ class SimRig:
         workdir.mkdir(parents=True, exist_ok=True)
         self.initialize()
         if self.render_process and self._worker is None:
-            self._worker = RenderWorker(768, 576, self.imaging, self.camera_seeds)
+            self._worker = RenderWorker(*CCIR_SIZE, self.imaging, self.camera_seeds)
         for name, emu in self.emulators.items():
             self.ports[name] = await emu.start(workdir / name)
         return dict(self.ports)
@@ -247,7 +250,7 @@ class SimRig:
             if fault.mode == "no_frames":
                 return None
             if fault.mode == "black":
-                return np.zeros((576, 768), np.uint8)
+                return np.zeros(CCIR_SIZE[::-1], np.uint8)
             if fault.mode == "frozen" and side in self._last:
                 return self._last[side]
         img = self._worker_frame(side)
