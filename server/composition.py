@@ -16,7 +16,6 @@ from server.daemon.config import CAMERA_SIDES, DaemonConfig, camera_name, on_por
 from server.daemon.supervisor import BuiltRig, RigFactory
 from server.devices.base import Device
 from server.devices.camera.inprocess import InProcessCamera
-from server.devices.camera.opencv import OpenCvCamera
 from server.devices.events import EventBus
 from server.devices.registry import device_type
 from server.sim.rig import SimRig
@@ -27,16 +26,22 @@ def drivers(config: DaemonConfig, bus: EventBus) -> list[Device]:
     return [device_type(cfg.type).driver(name, cfg, bus) for name, cfg in config.devices.items()]
 
 
+def cameras(config: DaemonConfig, bus: EventBus) -> list[Device]:
+    """Both cameras' drivers, by their types (real hardware, or ``graspd sim``'s streams)."""
+    out = []
+    for side in CAMERA_SIDES:
+        cfg = getattr(config.cameras, side)
+        out.append(device_type(cfg.type, ("camera",)).driver(camera_name(side), cfg, bus))
+    return out
+
+
 def rig_factory(rig: SimRig | None = None) -> RigFactory:
     """Builds the configured rig; ``rig``: the simulated rig to run when the config says
     simulated (the experiment harness prepares each trial's), else one made from the config."""
 
     async def build(config: DaemonConfig, bus: EventBus) -> BuiltRig:
         if not config.rig.simulated:
-            cameras = [
-                OpenCvCamera(camera_name(s), getattr(config.cameras, s), bus) for s in CAMERA_SIDES
-            ]
-            return BuiltRig([*drivers(config, bus), *cameras])
+            return BuiltRig([*drivers(config, bus), *cameras(config, bus)])
         return await _simulated(config, bus, rig)
 
     return build
@@ -65,13 +70,15 @@ async def _simulated(config: DaemonConfig, bus: EventBus, given: SimRig | None) 
     try:
         ports = await sim.start(workdir)
         on_pty = on_ports(config, ports)
-        cameras = [
+        # The simulated rig renders every camera in-process, whatever its type (as its ptys
+        # stand in for every serial port).
+        rendered = [
             InProcessCamera(
                 camera_name(s), getattr(config.cameras, s), bus, partial(sim.camera_frame, s)
             )
             for s in CAMERA_SIDES
         ]
-        return BuiltRig([*drivers(on_pty, bus), *cameras], simulation=sim, close=close)
+        return BuiltRig([*drivers(on_pty, bus), *rendered], simulation=sim, close=close)
     except BaseException:
         await close()
         raise

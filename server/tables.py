@@ -91,6 +91,16 @@ def overlay(under: Any, over: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def given_in(data: Mapping[str, Any], *keys: str) -> bool:
+    """Whether the document itself sets the dotted key (not a default)."""
+    node: Any = data
+    for k in keys:
+        if not isinstance(node, Mapping) or k not in node:
+            return False
+        node = node[k]
+    return True
+
+
 def fields_of(tp: Any) -> dict[str, Any] | None:
     """The field types of a dataclass (None for anything else)."""
     if not (isinstance(tp, type) and dataclasses.is_dataclass(tp)):
@@ -141,6 +151,13 @@ _WORDS = {
 _GOT = {**_WORDS, "float": "a float", "bool": "a boolean"}
 _AT = re.compile(r"^(?P<what>.*) - at `\$(?P<path>.*)`$", re.DOTALL)
 _EXPECTED = re.compile(r"^Expected `(?P<want>[^`]+)`, got `(?P<got>[^`]+)`$")
+
+
+def no_table(key: str, table: str, value: Any) -> Invalid:
+    """The error for a value where a table belongs, in ``explain``'s words."""
+    got = {bool: "a boolean", int: "an integer", float: "a float", str: "a string"}
+    kind = got.get(type(value), "an array" if isinstance(value, list) else type(value).__name__)
+    return Invalid(f"key '{key}' {where(table)} must be a table, not {kind}")
 
 
 def explain(message: str, table: str = "") -> str:

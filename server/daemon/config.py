@@ -18,9 +18,9 @@ from typing import Any, Literal
 
 from server.devices import names
 from server.devices.camera.config import CameraConfig
-from server.devices.registry import TYPES, device_type
+from server.devices.registry import MOVERS, TYPES, device_type
 from server.devices.serial_line import SerialConfig
-from server.tables import ConfigError, Invalid, convert, read_toml
+from server.tables import ConfigError, Invalid, check_keys, convert, given_in, no_table, read_toml
 
 __all__ = ["ConfigError", "DaemonConfig", "load_config", "parse_config"]
 
@@ -85,6 +85,8 @@ def default_devices() -> dict[str, Any]:
 
 @dataclass
 class CamerasConfig:
+    """Each side typed by its ``type``; a camera type's settings extend ``CameraConfig``."""
+
     left: CameraConfig = field(default_factory=lambda: CameraConfig(source="0"))
     right: CameraConfig = field(default_factory=lambda: CameraConfig(source="1"))
 
@@ -178,9 +180,15 @@ def parse_config(
 ) -> DaemonConfig:
     """Build a DaemonConfig from a parsed TOML document (``path`` names it in errors)."""
     try:
-        rest = {k: v for k, v in data.items() if k != "devices"}
+        rest = {k: v for k, v in data.items() if k not in ("devices", "cameras")}
         config = convert(DaemonConfig, rest, base=DaemonConfig())
-        config.devices = _devices(data.get("devices", {}))
+        config.devices = _typed(data.get("devices", {}), default_devices(), "devices", MOVERS)
+        cams = data.get("cameras", {})
+        check_keys(
+            CamerasConfig, {k: {} for k in cams} if isinstance(cams, Mapping) else cams, "cameras"
+        )
+        sides = _typed(cams, vars(CamerasConfig()), "cameras", ("camera",))
+        config.cameras = CamerasConfig(**sides)
         _check_rig(config, data)
         if config.rig.ports_file is not None:
             config = _apply_ports_file(config, data, Path(path).parent)
@@ -190,36 +198,27 @@ def parse_config(
     return config
 
 
-def _devices(tables: Any) -> dict[str, Any]:
-    """Each ``[devices.<name>]`` table over the default of its name, if it has the same type."""
+def _typed(tables: Any, defaults: dict[str, Any], section: str, families: tuple[str, ...]) -> Any:
+    """Each ``[<section>.<name>]`` table converted by its ``type``'s settings dataclass, over
+    the default of its name if that has the same type."""
     if not isinstance(tables, Mapping):
-        raise Invalid("key 'devices' at the top level must be a table")
-    devices = default_devices()
+        raise no_table(section, "", tables)
+    out = dict(defaults)
     for name, table in tables.items():
         if not isinstance(table, Mapping):
-            raise Invalid(f"key '{name}' in [devices] must be a table")
-        default = devices.get(name)
+            raise no_table(name, section, table)
+        default = out.get(name)
         kind = table.get("type", default.type if default is not None else None)
         if not isinstance(kind, str):
             known = ", ".join(sorted(TYPES))
-            raise Invalid(f"[devices.{name}] needs a 'type' (one of {known})")
+            raise Invalid(f"[{section}.{name}] needs a 'type' (one of {known})")
         try:
-            cls = device_type(kind).config
+            cls = device_type(kind, families).config
         except KeyError as e:
-            raise Invalid(f"key 'type' in [devices.{name}]: {e.args[0]}") from None
+            raise Invalid(f"key 'type' in [{section}.{name}]: {e.args[0]}") from None
         base = default if default is not None and default.type == kind else cls()
-        devices[name] = convert(cls, table, base=base, table=f"devices.{name}")
-    return devices
-
-
-def _explicit(data: Mapping[str, Any], *keys: str) -> bool:
-    """Whether the document itself sets the dotted key (not a default)."""
-    node: Any = data
-    for k in keys:
-        if not isinstance(node, Mapping) or k not in node:
-            return False
-        node = node[k]
-    return True
+        out[name] = convert(cls, table, base=base, table=f"{section}.{name}")
+    return out
 
 
 def _port_keys(config: DaemonConfig) -> list[tuple[str, tuple[str, ...]]]:
@@ -241,7 +240,7 @@ def _check_rig(config: DaemonConfig, data: Mapping[str, Any]) -> None:
     if rig.simulated:
         if rig.ports_file is not None:
             raise Invalid("[rig] has a ports_file but simulated = true; set simulated = false")
-        given = [".".join(k[:-1]) for _, k in _port_keys(config) if _explicit(data, *k)]
+        given = [".".join(k[:-1]) for _, k in _port_keys(config) if given_in(data, *k)]
         if given:  # ports given, simulated left at its default: most likely a forgotten line
             msg = f"[{given[0]}] sets a port or source, but [rig] simulated is true (the default)"
             raise Invalid(msg + "; set simulated = false to use real ports")
@@ -287,7 +286,7 @@ def _apply_ports_file(
     if not isinstance(ports, dict):
         raise Invalid(f"ports_file {ports_path} must hold a JSON object")
     for key, dotted in _port_keys(config):
-        if _explicit(data, *dotted):
+        if given_in(data, *dotted):
             where = ".".join(dotted[:-1])
             raise Invalid(
                 f"key '{dotted[-1]}' in [{where}] is also given by the ports_file; remove one"

@@ -21,6 +21,7 @@ TYPES: dict[str, str] = {
     "movemaster": "server.devices.arm.movemaster",
     "dperception": "server.devices.ptu.dperception",
     "isel": "server.devices.stand.isel",
+    "opencv": "server.devices.camera.opencv",
 }
 """Type name -> the module (a model's folder) that declares ``DEVICE``."""
 
@@ -28,8 +29,9 @@ TYPES: dict[str, str] = {
 @dataclass(frozen=True)
 class DeviceType:
     family: str
-    """The contract its driver keeps: ``arm``, ``ptu`` or ``stand``
-    (``server.devices.<family>.base``)."""
+    """The contract its driver keeps: ``arm``, ``ptu``, ``stand`` or ``camera``
+    (``server.devices.<family>.base``). Cameras are the ``[cameras.*]`` tables' types; the
+    others the ``[devices.*]`` tables'."""
     config: type
     """Its settings dataclass: the fields of its ``[devices.<name>]`` table, ``type`` included."""
     driver: Callable[[str, Any, EventBus], Device]
@@ -43,8 +45,13 @@ def register(name: str, module: str) -> None:
     TYPES[name] = module
 
 
-def device_type(name: str) -> DeviceType:
-    """The type registered as ``name``; ``KeyError`` naming the known ones if none is."""
+MOVERS = ("arm", "ptu", "stand")
+"""The families of ``[devices.*]`` tables; a camera's table is one of ``[cameras.*]``."""
+
+
+def device_type(name: str, families: tuple[str, ...] | None = None) -> DeviceType:
+    """The type registered as ``name``; ``KeyError`` naming the known ones if none is, or,
+    given ``families``, if the type is of another family (a camera in ``[devices]``)."""
     module = TYPES.get(name)
     if module is None:
         close = difflib.get_close_matches(name, list(TYPES), n=1)
@@ -53,6 +60,8 @@ def device_type(name: str) -> DeviceType:
     declared = importlib.import_module(module).DEVICE
     if not isinstance(declared, DeviceType):
         raise TypeError(f"{module}.DEVICE is not a DeviceType")
+    if families is not None and declared.family not in families:
+        raise KeyError(f"{name!r} is a {declared.family} type, not {' or '.join(families)}")
     return declared
 
 

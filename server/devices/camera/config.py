@@ -8,6 +8,10 @@ from dataclasses import dataclass
 
 @dataclass
 class CameraConfig:
+    type: str = "opencv"
+    """Its driver (``server.devices.registry``): ``opencv``, any source OpenCV opens. On the
+    embedded simulated rig every camera is rendered in-process instead, whatever its type,
+    as every serial device is put on the simulator's pseudo-terminal."""
     source: str = "0"
     """``"0"``: a device index; a file path (replayed in a loop); or a URL (an MJPEG stream)."""
     fps: float = 25.0

@@ -19,6 +19,7 @@ from server.devices.camera.base import CameraBase, FrameCheck, as_grey
 from server.devices.camera.config import CameraConfig
 from server.devices.errors import DeviceDisconnected, DeviceTimeout
 from server.devices.events import EventBus
+from server.devices.registry import DeviceType
 
 log = logging.getLogger("graspd.devices")
 
@@ -155,3 +156,7 @@ class OpenCvCamera(CameraBase):
                 if delay < -period:
                     next_t = time.monotonic()
                 stop.wait(max(0.0, delay))
+
+
+DEVICE = DeviceType("camera", CameraConfig, OpenCvCamera)
+"""The ``opencv`` camera type (``server.devices.registry``)."""
