@@ -34,7 +34,7 @@ def ballistic_commands(o: np.ndarray = NOMINAL_O, size_mm: float = 15.0) -> list
         "NT",
         mp(start + np.array([0.0, 0.0, 60.0])),
         mp(start),
-        mp(np.array([start[0], start[1], plan.above[2]])),
+        *([mp(plan.rise)] if plan.rise is not None else []),
         mp(plan.above),
         f"GW {p.jaw_open_mm:.1f}",
         mp(plan.grasp),

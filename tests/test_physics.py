@@ -20,6 +20,7 @@ from physics_support import (
 )
 from rig_support import embedded_daemon, fast_config
 
+from server.control.grasp import GraspParams, ballistic_plan
 from server.control.loops import look
 from server.daemon.control import ControlService
 from server.devices.arm.base import ArmBase
@@ -184,3 +185,26 @@ async def test_a_box_knocked_off_its_post_is_drawn_where_mujoco_has_it() -> None
     corners = box_corners(pose.base_mm + pose.rotation[:, 2] * 12.0, pose.rotation,
                           np.array([8.0, 8.0, 12.0]))  # fmt: skip
     assert_drawn_at(r, corners)
+
+
+@pytest.mark.parametrize(
+    ("diameter_mm", "across_mm"), [(15.0, 0.0), (15.0, 6.0), (24.0, -3.0), (28.0, 4.0)]
+)
+async def test_the_way_over_the_object_leaves_it_where_it_stood(diameter_mm, across_mm) -> None:
+    """The ballistic plan rises and moves over the object in one move only where the open
+    jaws straddle it (a 15 or 24 mm cylinder in 32 mm jaws); a 28 mm one leaves too little
+    room, so the arm rises first. Either way the object, off the plan's line by
+    ``across_mm`` (up to 3 mm more than the approach's 1 mm tolerance: the plan's margin),
+    is not touched on the way."""
+    p = GraspParams()
+    start = NOMINAL_O - p.d_x_mm * np.array([1.0, 0.0, 0.0])
+    plan = ballistic_plan(start, NOMINAL_O - start, diameter_mm, p)
+    assert (plan.rise is None) == (diameter_mm < 28.0)
+    scene = Scene()
+    obj = SceneObject(position=np.zeros(3), diameter_mm=diameter_mm)
+    scene.place(NOMINAL_O + np.array([0.0, across_mm, -5.0]), obj)
+    await scene.send("NT", mp(start + np.array([0.0, 0.0, 60.0])), mp(start))
+    before = scene.base().copy()
+    await scene.send(*[mp(t) for t in (plan.rise, plan.above) if t is not None])
+    assert scene.status() == "resting"
+    assert np.linalg.norm(scene.base() - before) < 0.5

@@ -307,7 +307,9 @@ def test_wild_estimates_never_send_the_arm_outside_its_workspace(background) -> 
             with np.errstate(all="ignore"):
                 if ballistic:
                     plan = ballistic_plan(xyz, d, size, p)
-                    targets = [plan.above, plan.grasp, plan.lift]
+                    targets = [
+                        t for t in (plan.rise, plan.above, plan.grasp, plan.lift) if t is not None
+                    ]
                 else:
                     targets = [approach_step(d, xyz, p).command]
             for target in targets:

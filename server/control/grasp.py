@@ -47,6 +47,12 @@ class GraspParams:
     """How far the jaws reach below P (a fact of the gripper, like G_l)."""
     clearance_mm: float = 30.0
     """Height above the object for the move over it."""
+    straddle_margin_mm: float = 3.0
+    """Room each side between the object's estimated width and an open jaw's inner face,
+    beyond the approach's tolerance, for the rise and the move over the object to be one
+    move: the open jaws then pass either side of it. In the MuJoCo world (docs/physics.md)
+    the one move first touched a cylinder at 2 mm less room than that; with less room the
+    arm rises first, then moves over."""
     grasp_margin_mm: float = 8.0
     """Opening beyond the object's estimated size before closing."""
     lift_mm: float = 50.0
@@ -93,6 +99,10 @@ def approach_step(displacement: np.ndarray, arm_xyz: np.ndarray, params: GraspPa
 
 @dataclass(frozen=True)
 class BallisticPlan:
+    rise: np.ndarray | None
+    """P straight above the start, reached first when the open jaws could not pass either
+    side of the object on the way over it; None: one move to ``above`` (0.42 s, not 0.77 s,
+    at the default rig's speed)."""
     above: np.ndarray
     """P right over the object, with clearance."""
     grasp: np.ndarray
@@ -105,12 +115,17 @@ class BallisticPlan:
 def ballistic_plan(
     arm_xyz: np.ndarray, displacement: np.ndarray, object_size_mm: float | None, params: GraspParams
 ) -> BallisticPlan:
-    """The open-loop grasp (the paper's section 6): over the object, down, open, close, lift."""
+    """The open-loop grasp (the paper's section 6): over the object, down, open, close, lift.
+    The paper rises, then moves over; where the open jaws straddle the object both are one."""
     o = arm_xyz + displacement
     above = np.array([o[0], o[1], max(o[2] + params.clearance_mm, arm_xyz[2])])
     z = max(o[2] + params.grasp_height_mm, params.z_min_mm)
     grasp = np.array([o[0], o[1], z])
     lift = grasp + np.array([0.0, 0.0, params.lift_mm])
-    size = object_size_mm if object_size_mm and math.isfinite(object_size_mm) else 20.0
+    known = bool(object_size_mm and math.isfinite(object_size_mm))
+    size = object_size_mm if known and object_size_mm else 20.0
     opening = min(params.jaw_open_mm, size + params.grasp_margin_mm)
-    return BallisticPlan(above, grasp, lift, opening)
+    room = (params.jaw_open_mm - size) / 2 - params.tolerance_mm
+    straddles = known and room >= params.straddle_margin_mm
+    rise = None if straddles else np.array([arm_xyz[0], arm_xyz[1], above[2]])
+    return BallisticPlan(rise, above, grasp, lift, opening)

@@ -492,7 +492,8 @@ class GraspLoop:
             obs.view("left"), obs.view("right"), p.stripe_length_mm,
             obs.jaw_mm + self.estimator.stripe_width_mm, obs.gripper_yaw,
         )  # fmt: skip
-        await self._move_to(np.array([xyz[0], xyz[1], plan.above[2]]))
+        if plan.rise is not None:
+            await self._move_to(plan.rise)
         await self._move_to(plan.above)
         await self.rig.arm.set_jaw(p.jaw_open_mm)
         await self._move_to(plan.grasp)
