@@ -13,7 +13,7 @@ import zlib
 import numpy as np
 import pytest
 
-from server.control.grasp import GraspParams, approach_step
+from server.control.grasp import GraspParams, approach_step, cycling_at_best
 from server.pipeline.estimator import DisplacementEstimator, StereoObservation
 from server.pipeline.features import extract
 from server.sim.camera_model import Intrinsics
@@ -103,3 +103,17 @@ def test_estimate_errors_by_delta_range(name: str, capsys) -> None:
         )
     assert means["adaptive"] < means["paper"]
     assert means["lsq"] < means["paper"]
+
+
+def test_the_approach_stops_where_it_cycles_at_its_best_pose() -> None:
+    """Back at a pose it has been at (the arm's resolution sends it between two), the loop
+    grasps from the better of the cycle's poses; a new pose, or a worse one, goes on."""
+    a, b = np.array([250.0, 0.0, 60.0]), np.array([251.4, 0.3, 60.0])
+    visits = [(np.array([200.0, 0.0, 90.0]), 9.0), (a, 1.4), (b, 1.1)]
+    assert not cycling_at_best(visits, np.array([253.0, 0.0, 60.0]), 1.2, 0.5)  # a new pose
+    assert cycling_at_best(visits, a + 0.2, 1.3, 0.5)  # back at a: within 0.5 of b's 1.1
+    assert not cycling_at_best(visits, a, 1.8, 0.5)  # back, but b was better: go there
+    # The arm did not move at all (a target below the floor): its best is where it stands.
+    assert cycling_at_best([(a, 15.84)], a, 15.86, 0.5)
+    # The earlier, better pose it left before the cycle began does not count.
+    assert cycling_at_best([(b, 0.2), (a, 3.0)], a, 3.1, 0.5)

@@ -53,6 +53,9 @@ class GraspParams:
     move: the open jaws then pass either side of it. In the MuJoCo world (docs/physics.md)
     the one move first touched a cylinder at 2 mm less room than that; with less room the
     arm rises first, then moves over."""
+    revisit_mm: float = 0.5
+    """An approach pose this close to an earlier one counts as the same: the loop is cycling
+    (the arm, up to ~3.5 mm a count, cannot land nearer), and grasps from the best of them."""
     grasp_margin_mm: float = 8.0
     """Opening beyond the object's estimated size before closing."""
     lift_mm: float = 50.0
@@ -95,6 +98,20 @@ def approach_step(displacement: np.ndarray, arm_xyz: np.ndarray, params: GraspPa
     # Never ask for P below the table clearance: a wrong estimate stops at the floor.
     cmd[2] = max(float(cmd[2]), params.z_min_mm - float(arm_xyz[2]))
     return Step(error, cmd, reached)
+
+
+def cycling_at_best(
+    visits: list[tuple[np.ndarray, float]], xyz: np.ndarray, error_mm: float, revisit_mm: float
+) -> bool:
+    """Whether the approach should stop here, short of the tolerance: the arm is back where
+    it has been (or did not move), so its resolution cannot do better than the poses it has
+    cycled through since, and this pose's estimated error (the largest axis) is, to within
+    ``revisit_mm``, the least of theirs. ``visits``: (arm pose, estimated error) of the
+    earlier repetitions, in order."""
+    back = [i for i, (v, _) in enumerate(visits) if float(np.linalg.norm(xyz - v)) <= revisit_mm]
+    if not back:
+        return False
+    return error_mm <= min(e for _, e in visits[back[0] :]) + revisit_mm
 
 
 @dataclass(frozen=True)

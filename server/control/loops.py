@@ -31,6 +31,7 @@ from server.control.grasp import (
     Outcome,
     approach_step,
     ballistic_plan,
+    cycling_at_best,
 )
 from server.control.vergence import CameraVergence, scan_pattern
 from server.devices.arm.base import ArmBase
@@ -418,6 +419,7 @@ class GraspLoop:
         feats = await self._search(feats)
         self._phase(record, "approaching")
         step = None
+        visits: list[tuple[np.ndarray, float]] = []
         for rep in range(1, p.max_repetitions + 1):
             obs = self._observation(feats)
             if not obs.complete():
@@ -438,6 +440,9 @@ class GraspLoop:
                 feats = await look(self.rig, time.monotonic(), self.features)
                 continue
             step = approach_step(est.displacement, xyz, p)
+            error = float(np.max(np.abs(step.error)))
+            settled = not step.reached and cycling_at_best(visits, xyz, error, p.revisit_mm)
+            visits.append((xyz, error))
             record.final_error_mm = step.error.tolist()
             entry = {
                 "repetition": rep,
@@ -451,7 +456,9 @@ class GraspLoop:
             }
             record.repetitions.append(entry)
             self._emit(GraspRepetition(record.id, **entry))
-            if step.reached:
+            if settled:
+                log.info("grasp=%s event=settled error_mm=%.2f (the arm cycles)", record.id, error)
+            if step.reached or settled:
                 self._phase(record, "grasping")
                 await self._ballistic(xyz, est.displacement, feats)
                 return
