@@ -117,3 +117,19 @@ def test_the_approach_stops_where_it_cycles_at_its_best_pose() -> None:
     assert cycling_at_best([(a, 15.84)], a, 15.86, 0.5)
     # The earlier, better pose it left before the cycle began does not count.
     assert cycling_at_best([(b, 0.2), (a, 3.0)], a, 3.1, 0.5)
+
+
+def test_over_the_object_the_approach_descends_only_to_where_the_jaws_clear_it() -> None:
+    """A gripper that starts above the object (its point 26 mm away horizontally, 35 mm
+    below) moves back toward the reference point but keeps its jaws' bottom (18 mm below P)
+    10 mm over O; from outside the zone the same error descends freely."""
+    p = GraspParams(gains=(0.9, 0.9, 0.9))
+    arm = np.array([230.0, 0.0, 110.0])
+    over = approach_step(np.array([15.0, 20.0, -35.0]), arm, p).command
+    assert over[2] == pytest.approx(-35.0 + 18.0 + 10.0)
+    assert np.linalg.norm(over[:2]) > 20  # it still moves away, toward the reference point
+    clear = approach_step(np.array([60.0, 0.0, -35.0]), arm, p).command
+    assert clear[2] == pytest.approx(0.9 * -35.0)
+    # Already low beside it (jaws level with the object): the rule never lifts the gripper.
+    beside = approach_step(np.array([30.0, 0.0, 2.0]), arm, p).command
+    assert beside[2] == pytest.approx(0.9 * 2.0)

@@ -45,6 +45,12 @@ class GraspParams:
     """G_w during the approach (the paper's maximum opening)."""
     jaw_depth_mm: float = 18.0
     """How far the jaws reach below P (a fact of the gripper, like G_l)."""
+    keep_clear_mm: float = 35.0
+    """Horizontal distance from O within which the approach does not bring the jaws' bottom
+    below O + ``top_clearance_mm``: half a jaw (17 mm) and half a wide object (12 mm) with a
+    margin, and short of D_x, so the reference point itself lies outside."""
+    top_clearance_mm: float = 10.0
+    """O is the object's image centroid; its top is up to ~5 mm above it (a 10 mm cylinder)."""
     clearance_mm: float = 30.0
     """Height above the object for the move over it."""
     straddle_margin_mm: float = 3.0
@@ -95,6 +101,13 @@ def approach_step(displacement: np.ndarray, arm_xyz: np.ndarray, params: GraspPa
     n = float(np.linalg.norm(cmd))
     if n > params.max_step_mm:
         cmd = cmd * (params.max_step_mm / n)
+    # Over the object (its point within keep_clear_mm horizontally, at the start or the end
+    # of the move), descend no lower than where the jaws' bottom clears it: a gripper that
+    # starts above the object would otherwise land a jaw on its top on the way down.
+    ends = (displacement[:2], displacement[:2] - cmd[:2])
+    if min(float(np.linalg.norm(e)) for e in ends) < params.keep_clear_mm:
+        floor = float(displacement[2]) + params.jaw_depth_mm + params.top_clearance_mm
+        cmd[2] = max(float(cmd[2]), min(0.0, floor))
     # Never ask for P below the table clearance: a wrong estimate stops at the floor.
     cmd[2] = max(float(cmd[2]), params.z_min_mm - float(arm_xyz[2]))
     return Step(error, cmd, reached)
