@@ -50,10 +50,13 @@ def test_every_section_has_positive_figures(quick: tuple[dict[str, Any], str]) -
     for part in (seg, seg["single_thread"]):
         assert set(part["methods"]) == set(METHODS)
         for s in part["methods"].values():
-            _positive(s, "median_ms", "p90_ms", "ratio_to_floor", "samples")
+            _positive(s, "median_ms", "p90_ms", "p99_ms", "ratio_to_floor", "samples")
         assert isinstance(part["target"]["met"], bool)  # reported, not required
     _positive(
-        seg["profile"]["stages"]["per_image_ms"], "extract", "segment", "background (from the sums)"
+        seg["profile"]["stages"]["per_image_ms"],
+        "extract",
+        "segment",
+        "background (1/8 scale, upsampled)",
     )
     assert seg["profile"]["functions"]
 
@@ -81,7 +84,7 @@ def test_every_section_has_positive_figures(quick: tuple[dict[str, Any], str]) -
     for e in exps:
         _positive(e, "wall_s", "per_trial_s", "trials_per_s")
 
-    assert "target (issue 9)" in stdout and "Estimate and control step" in stdout
+    assert "target (issue 17)" in stdout and "Estimate and control step" in stdout
 
 
 def test_all_segmenters_saw_the_same_frames(quick: tuple[dict[str, Any], str]) -> None:

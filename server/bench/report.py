@@ -31,24 +31,27 @@ def _verdict(t: dict[str, Any]) -> str:
         return "yes" if ok else "no"
 
     return (
-        f"{'MET' if t['met'] else 'NOT MET'} (within 2x floor: {yn(t['within_2x_floor'])}, "
-        f"faster than SimpleBlobDetector: {yn(t['faster_than_simpleblob'])}, "
-        f"faster than skimage: {yn(t['faster_than_skimage'])})"
+        f"{'MET' if t['met'] else 'NOT MET'} (beside it: within 2x floor: "
+        f"{yn(t['within_2x_floor'])}, faster than SimpleBlobDetector: "
+        f"{yn(t['faster_than_simpleblob'])}, faster than skimage: {yn(t['faster_than_skimage'])})"
     )
 
 
 def _seg_rows(add: Callable[[str], None], seg: dict[str, Any], title: str) -> None:
     add(f"  {title}:")
-    add(f"  {'method':<44} {'median ms':>9} {'p90 ms':>8} {'x floor':>8}  blobs L/R per pair")
+    add(
+        f"  {'method':<44} {'median ms':>9} {'p90 ms':>8} {'p99 ms':>8} {'x floor':>8}"
+        "  blobs L/R per pair"
+    )
     for k in METHODS:
         s = seg["methods"][k]
         add(
-            f"  {LABELS[k]:<44} {s['median_ms']:9.2f} {s['p90_ms']:8.2f} "
+            f"  {LABELS[k]:<44} {s['median_ms']:9.2f} {s['p90_ms']:8.2f} {s['p99_ms']:8.2f} "
             f"{s['ratio_to_floor']:8.2f}  {_counts(s['blobs_per_pair'])}"
         )
     found = sum(all(f) for f in seg["features_found"])
     add(f"  gripper and object found in both images: {found} of {len(seg['features_found'])} pairs")
-    add(f"  target (issue 9): {seg['target']['text']}: {_verdict(seg['target'])}")
+    add(f"  target (issue 17): {seg['target']['text']}: {_verdict(seg['target'])}")
 
 
 def table(r: dict[str, Any]) -> str:
@@ -59,7 +62,7 @@ def table(r: dict[str, Any]) -> str:
     add(f"graspd bench{' (quick)' if o['quick'] else ''}  {r['bench']['started']}")
     add(
         f"machine: {m['cpu']}, {m['cores']} cores ({m['machine']}); Python {m['python']}, "
-        f"numpy {m['numpy']}, numba {m.get('numba')}, OpenCV {m['opencv']} "
+        f"numpy {m['numpy']}, OpenCV {m['opencv']} "
         f"({m['opencv_threads']} threads), "
         f"scikit-image {m['scikit_image']}"
     )

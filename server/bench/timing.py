@@ -14,12 +14,13 @@ import numpy as np
 
 
 def summary(samples_s: Sequence[float], unit: str = "ms") -> dict[str, Any]:
-    """Median, p90, mean and min of timings given in seconds, in ``unit`` (ms or us)."""
+    """Median, p90, p99, mean and min of timings given in seconds, in ``unit`` (ms or us)."""
     k = {"ms": 1e3, "us": 1e6, "s": 1.0}[unit]
     a = np.asarray(samples_s, float) * k
     return {
         f"median_{unit}": float(np.median(a)),
         f"p90_{unit}": float(np.percentile(a, 90)),
+        f"p99_{unit}": float(np.percentile(a, 99)),
         f"mean_{unit}": float(np.mean(a)),
         f"min_{unit}": float(np.min(a)),
         "samples": len(a),
@@ -67,7 +68,6 @@ def machine() -> dict[str, Any]:
         "machine": platform.machine(),
         "python": sys.version.split()[0],
         "numpy": np.__version__,
-        "numba": metadata.version("numba"),
         "opencv": cv2.__version__,
         "opencv_threads": cv2.getNumThreads(),
         "scikit_image": skimage_version,

@@ -1,9 +1,8 @@
 """Our per-pair vision against two libraries' blob finders and a floor, on the same frames.
 
-- ``ours``: ``features.extract`` on both images (segmentation against the local background,
-  coarse to fine: full resolution only in boxes round the tiles that can hold a bright
-  pixel; components, moments, stripe pairing with sub-pixel lengths, object, its width): the
-  whole per-pair pipeline the grasp loop runs.
+- ``ours``: ``features.extract`` on both images (threshold against the local background,
+  components, moments, stripe pairing with sub-pixel lengths, object, its width): the whole
+  per-pair pipeline the grasp loop runs.
 - ``simpleblob``: OpenCV's ``SimpleBlobDetector`` finding the bright blobs (its own series of
   global thresholds, contours, area limits; no circularity, convexity or inertia filters). It
   gives centres and sizes only: no orientation, length or pixels, so it could not feed the
@@ -49,13 +48,12 @@ from server.pipeline.segmentation import (
     Blob,
     Segmentation,
     SegmentationParams,
-    background_small,
+    background,
     binarise,
-    candidate_boxes,
+    components,
+    contrast_weights,
     extent_along,
     segment,
-    segment_boxes,
-    tile_stats,
 )
 
 METHODS = ("ours", "simpleblob", "skimage", "floor")
@@ -63,7 +61,9 @@ PEERS = ("simpleblob", "skimage")
 FLOOR_LEVEL = 128
 """The floor's one global threshold: midway between the dark table (40-60 under our light)
 and the stripes and object (170-235)."""
-TARGET = "our whole per-pair pipeline within 2x the floor and faster than both peers"
+TARGET_MS = 2.0
+"""Issue 17: per stereo pair, 5 % of a frame period."""
+TARGET = f"our whole per-pair pipeline at most {TARGET_MS:g} ms per pair (median)"
 
 Counts = tuple[int, int]
 PairFn = Callable[[np.ndarray, np.ndarray], Counts]
@@ -218,13 +218,13 @@ def _compare(pairs: list[Pair], rounds: int) -> dict[str, Any]:
     result["features_found"] = found
     ours = result["methods"]["ours"]["median_ms"]
     peers = {p: result["methods"][p]["median_ms"] for p in PEERS}
-    within = ours <= 2.0 * floor_median * 1e3
-    faster = {p: ours < t for p, t in peers.items()}
     result["target"] = {
         "text": TARGET,
-        "within_2x_floor": within,
-        **{f"faster_than_{p}": ok for p, ok in faster.items()},
-        "met": within and all(faster.values()),
+        "within_target": ours <= TARGET_MS,
+        # Beside it, as issue 9 asked: against the floor and the two peers.
+        "within_2x_floor": ours <= 2.0 * floor_median * 1e3,
+        **{f"faster_than_{p}": ours < t for p, t in peers.items()},
+        "met": ours <= TARGET_MS,
     }
     return result
 
@@ -241,28 +241,26 @@ def _inside(bbox: tuple[int, int, int, int], shape: tuple[int, ...]) -> bool:
 def stages(images: list[np.ndarray], rounds: int) -> dict[str, Any]:
     """Median ms per image of each step of ``extract``, timed one by one on the same images.
 
-    The steps follow ``segmentation.segment_tiled`` (coarse to fine) and
-    ``features.extract``: one compiled pass over the frame for every 8 x 8 tile's sum and
-    brightest pixel, the background estimate at 1/8 scale from the sums, the candidate boxes
-    (the tiles that can hold a bright pixel, grouped), the work in the boxes (the
-    full-resolution background there, threshold, components, moments), then the features.
-    The rest of segment is what it costs beyond the steps timed, by difference of medians
-    (near 0: within the timing noise).
+    The steps follow ``segmentation.segment`` and ``features.extract``: the background
+    estimate (at 1/8 scale, upsampled), the contrast over it and the moment weights, the
+    components (contours, moments), then the features. The rest of segment is what it costs
+    beyond the steps timed, by difference of medians (near 0: within the timing noise).
     """
     fp = FeatureParams()
     sp: SegmentationParams = fp.segmentation
-    s = sp.background_scale
-    stats_key = "tile sums and maxima (one pass)"
-    boxes_key = "in boxes: threshold, components"
+    bg_key, weights_key, comp_key = (
+        "background (1/8 scale, upsampled)",
+        "contrast and weights",
+        "components and moments",
+    )
     acc: dict[str, list[float]] = {
         k: []
         for k in (
             "extract",
             "segment",
-            stats_key,
-            "background (from the sums)",
-            "candidate boxes",
-            boxes_key,
+            bg_key,
+            weights_key,
+            comp_key,
             "find_gripper",
             "find_object + width",
         )
@@ -280,19 +278,17 @@ def stages(images: list[np.ndarray], rounds: int) -> dict[str, Any]:
         for img in images:
             once("extract", extract, img, fp)
             once("segment", segment, img, sp)
-            once(stats_key, tile_stats, img, s)
-            sums, top = tile_stats(img, s)
-            once("background (from the sums)", background_small, img, sp, sums)
-            small = background_small(img, sp, sums)
-            once("candidate boxes", candidate_boxes, top, small, sp)
-            boxes = candidate_boxes(top, small, sp)
-            once(boxes_key, segment_boxes, img, small, boxes, sp)
+            once(bg_key, background, img, sp)
+            bg = background(img, sp)
+            once(weights_key, contrast_weights, img, bg, sp)
+            _, weights = contrast_weights(img, bg, sp)
+            once(comp_key, components, weights, sp)
             seg = segment(img, sp)
             whole = [b for b in seg.blobs if _inside(b.bbox, img.shape)]
             once("find_gripper", find_gripper, whole, fp, seg)
             once("find_object + width", obj, whole, find_gripper(whole, fp, seg), seg)
     med = {k: float(np.median(v)) * 1e3 for k, v in acc.items()}
-    seg_parts = (stats_key, "background (from the sums)", "candidate boxes", boxes_key)
+    seg_parts = (bg_key, weights_key, comp_key)
     rest = "rest of segment (by difference)"
     med[rest] = max(0.0, med["segment"] - sum(med[k] for k in seg_parts))
     total = med["extract"]
