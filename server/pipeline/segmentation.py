@@ -201,13 +201,17 @@ def extent_along(seg: Segmentation, blob: Blob, direction: np.ndarray) -> float:
     return float(proj.max() - proj.min() + 1.0)
 
 
-def axis_length(seg: Segmentation, blob: Blob, bin_px: float = 0.5, pad: int = PAD) -> float:
+def axis_length(seg: Segmentation, blob: Blob, bin_px: float = 1.0, pad: int = PAD) -> float:
     """Sub-pixel length of an oblong blob along its major axis: the distance between the
     half-height crossings of its contrast profile projected onto the axis.
 
     Moments of the thresholded blob overstate the length of a blurred stripe (the ramp at
     each end is cut by the threshold and over-weighted), by 2-4 % at our blur: enough to
     bias every scale that G_l sets. Half height is where a symmetric blur leaves an edge.
+
+    Bins of a whole pixel: on a stripe near the image axes the pixels project to about whole
+    numbers along it, so half-pixel bins alternate full and empty, the core's median halves
+    and the crossings move out (by up to 9 % of the length against the renderer's truth).
     """
     x, y, w, h = blob.bbox
     hh, ww = seg.shape
