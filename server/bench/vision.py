@@ -281,8 +281,7 @@ def stages(images: list[np.ndarray], rounds: int) -> dict[str, Any]:
             once(bg_key, background, img, sp)
             bg = background(img, sp)
             once(weights_key, contrast_weights, img, bg, sp)
-            _, weights = contrast_weights(img, bg, sp)
-            once(comp_key, components, weights, sp)
+            once(comp_key, components, contrast_weights(img, bg, sp), sp)
             seg = segment(img, sp)
             whole = [b for b in seg.blobs if _inside(b.bbox, img.shape)]
             once("find_gripper", find_gripper, whole, fp, seg)

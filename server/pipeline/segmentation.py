@@ -83,36 +83,35 @@ def binarise(img: np.ndarray, params: SegmentationParams) -> tuple[np.ndarray, n
     return np.asarray(cv2.compare(img, level, cv2.CMP_GT)), bg
 
 
-def contrast_weights(
-    img: np.ndarray, bg: np.ndarray, params: SegmentationParams
-) -> tuple[np.ndarray, np.ndarray]:
-    """The grey level above the background (uint8, 0 below it) and the moment weights: that
-    contrast on bright pixels (above ``contrast``), saturated at twice it (the interior weighs
-    evenly whatever the light, while anti-aliased edge pixels keep the centroid sub-pixel),
-    0 elsewhere, so that the weights are also the mask."""
-    above = np.asarray(cv2.subtract(img, bg))
-    _, weights = cv2.threshold(above, params.contrast, 0, cv2.THRESH_TOZERO)
-    cv2.min(weights, 2 * params.contrast, dst=weights)
-    return above, np.asarray(weights)
+def contrast_weights(img: np.ndarray, bg: np.ndarray, params: SegmentationParams) -> np.ndarray:
+    """The moment weights: the grey level above the background on bright pixels (above
+    ``contrast``), saturated at twice it (the interior weighs evenly whatever the light,
+    while anti-aliased edge pixels keep the centroid sub-pixel), 0 elsewhere, so that the
+    weights are also the mask."""
+    weights = np.asarray(cv2.subtract(img, bg))
+    cv2.threshold(weights, params.contrast, 0, cv2.THRESH_TOZERO, dst=weights)
+    cv2.min(weights, 2 * params.contrast, dst=weights)  # in place: a frame is 0.4 MB
+    return weights
 
 
 # -- segmentation -------------------------------------------------------------------------------
 
 
 class Segmentation:
-    """The blobs of one frame, each blob's weights, and the frame's contrast over its
-    background (what measuring the blobs further reads)."""
+    """The blobs of one frame with their weights, and what measuring them further reads:
+    the frame and its background (neither may change meanwhile)."""
 
     def __init__(
-        self, blobs: list[Blob], contrast: np.ndarray, weights: dict[int, np.ndarray]
+        self, blobs: list[Blob], image: np.ndarray, bg: np.ndarray, weights: dict[int, np.ndarray]
     ) -> None:
         self.blobs = blobs
-        self._above = contrast
+        self.image = image
+        self._bg = bg
         self._weights = weights
 
     @property
     def shape(self) -> tuple[int, int]:
-        h, w = self._above.shape[:2]
+        h, w = self.image.shape[:2]
         return h, w
 
     def weights(self, blob: Blob) -> np.ndarray:
@@ -127,7 +126,7 @@ class Segmentation:
     def above(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
         """Grey level above the local background, 0 below it (uint8), over columns
         x0 … x1 - 1 and rows y0 … y1 - 1."""
-        return self._above[y0:y1, x0:x1]
+        return np.asarray(cv2.subtract(self.image[y0:y1, x0:x1], self._bg[y0:y1, x0:x1]))
 
 
 def _measure(area: int, weight: np.ndarray, x: int, y: int, label: int) -> Blob | None:
@@ -184,9 +183,9 @@ def components(weights: np.ndarray, params: SegmentationParams) -> dict[Blob, np
 def segment(img: np.ndarray, params: SegmentationParams | None = None) -> Segmentation:
     """Connected bright components of a grey frame, with their moments."""
     params = params or SegmentationParams()
-    above, weights = contrast_weights(img, background(img, params), params)
-    found = components(weights, params)
-    return Segmentation(list(found), above, {b.label: wt for b, wt in found.items()})
+    bg = background(img, params)
+    found = components(contrast_weights(img, bg, params), params)
+    return Segmentation(list(found), img, bg, {b.label: wt for b, wt in found.items()})
 
 
 # -- measures of one blob -----------------------------------------------------------------------
