@@ -56,7 +56,7 @@ def test_every_section_has_positive_figures(quick: tuple[dict[str, Any], str]) -
         seg["profile"]["stages"]["per_image_ms"],
         "extract",
         "segment",
-        "background (1/8 scale, upsampled)",
+        "tile means and maxima",
     )
     assert seg["profile"]["functions"]
 

@@ -19,7 +19,14 @@ import numpy as np
 import pytest
 
 from server.pipeline.features import FeatureParams, ImageFeatures, features_of
-from server.pipeline.segmentation import Blob, Segmentation, axis_length, segment
+from server.pipeline.segmentation import (
+    Blob,
+    Segmentation,
+    axis_length,
+    segment,
+    segment_tiled,
+    segment_whole,
+)
 from server.sim.camera_model import Camera
 from server.sim.render import ImagingParams, Renderer
 from server.sim.scene import (
@@ -301,3 +308,16 @@ def test_every_blob_is_something_bright_and_every_bright_thing_a_blob(
             _blob_of(seg, v, label)
         # The distractors are blobs too: the bright boxes beyond and beside the object.
         assert len([b for b in seg.blobs if _inside(b.bbox)]) >= 4
+
+
+def test_coarse_to_fine_finds_what_the_whole_frame_does(views: list[View]) -> None:
+    # The tile bound must be conservative: no blob of thresholding the whole frame is lost.
+    # (The two upsample the background apart, so a pixel at the threshold may differ.)
+    p = FP.segmentation
+    for v in views:
+        tiled, whole = segment_tiled(v.img, p).blobs, segment_whole(v.img, p).blobs
+        assert len(tiled) == len(whole)
+        for a in tiled:
+            b = min(whole, key=lambda b: np.hypot(*np.subtract(a.centroid, b.centroid)))
+            assert abs(a.area - b.area) <= 0.01 * b.area
+            assert np.hypot(*np.subtract(a.centroid, b.centroid)) < 0.05

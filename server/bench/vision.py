@@ -1,7 +1,8 @@
 """Our per-pair vision against two libraries' blob finders and a floor, on the same frames.
 
 - ``ours``: ``features.extract`` on both images (threshold against the local background,
-  components, moments, stripe pairing with sub-pixel lengths, object, its width): the whole
+  coarse to fine: full resolution only in boxes round the tiles that can hold a bright
+  pixel; components, moments, stripe pairing with sub-pixel lengths, object, its width): the whole
   per-pair pipeline the grasp loop runs.
 - ``simpleblob``: OpenCV's ``SimpleBlobDetector`` finding the bright blobs (its own series of
   global thresholds, contours, area limits; no circularity, convexity or inertia filters). It
@@ -48,12 +49,15 @@ from server.pipeline.segmentation import (
     Blob,
     Segmentation,
     SegmentationParams,
-    background,
     binarise,
+    candidate_boxes,
     components,
     contrast_weights,
     extent_along,
+    from_mean,
     segment,
+    tile_stats,
+    upsample,
 )
 
 METHODS = ("ours", "simpleblob", "skimage", "floor")
@@ -241,26 +245,29 @@ def _inside(bbox: tuple[int, int, int, int], shape: tuple[int, ...]) -> bool:
 def stages(images: list[np.ndarray], rounds: int) -> dict[str, Any]:
     """Median ms per image of each step of ``extract``, timed one by one on the same images.
 
-    The steps follow ``segmentation.segment`` and ``features.extract``: the background
-    estimate (at 1/8 scale, upsampled), the contrast over it and the moment weights, the
-    components (contours, moments), then the features. The rest of segment is what it costs
-    beyond the steps timed, by difference of medians (near 0: within the timing noise).
+    The steps follow ``segmentation.segment`` (coarse to fine) and ``features.extract``: every
+    8 x 8 tile's mean and brightest pixel, the candidate boxes (the tiles that can hold a
+    bright pixel, grouped; the background estimate included), the work in the boxes (the
+    full-resolution background there, threshold, components, moments), then the features.
+    The rest of segment is what it costs beyond the steps timed, by difference of medians
+    (near 0: within the timing noise).
     """
     fp = FeatureParams()
     sp: SegmentationParams = fp.segmentation
-    bg_key, weights_key, comp_key = (
-        "background (1/8 scale, upsampled)",
-        "contrast and weights",
-        "components and moments",
+    s = sp.background_scale
+    stats_key, boxes_key, in_key = (
+        "tile means and maxima",
+        "background and candidate boxes",
+        "in boxes: threshold, components",
     )
     acc: dict[str, list[float]] = {
         k: []
         for k in (
             "extract",
             "segment",
-            bg_key,
-            weights_key,
-            comp_key,
+            stats_key,
+            boxes_key,
+            in_key,
             "find_gripper",
             "find_object + width",
         )
@@ -271,6 +278,15 @@ def stages(images: list[np.ndarray], rounds: int) -> dict[str, Any]:
         if o is not None:
             extent_along(seg, o.blob, g.lateral_dir if g is not None else LEFT)
 
+    def boxes(tops: np.ndarray, mean: np.ndarray) -> list[tuple[int, int, int, int]]:
+        return candidate_boxes(tops, from_mean(mean), sp)
+
+    def in_boxes(img: np.ndarray, small: np.ndarray, found: list[tuple[int, ...]]) -> None:
+        for tx0, ty0, tx1, ty1 in found:
+            x0, y0, x1, y1 = tx0 * s, ty0 * s, tx1 * s, ty1 * s
+            bg = upsample(small, s, x0, y0, x1, y1)
+            components(contrast_weights(img[y0:y1, x0:x1], bg, sp), sp, x0, y0)
+
     def once(key: str, fn: Callable[..., object], *args: Any) -> None:
         acc[key] += time_calls(partial(fn, *args), 1)
 
@@ -278,16 +294,18 @@ def stages(images: list[np.ndarray], rounds: int) -> dict[str, Any]:
         for img in images:
             once("extract", extract, img, fp)
             once("segment", segment, img, sp)
-            once(bg_key, background, img, sp)
-            bg = background(img, sp)
-            once(weights_key, contrast_weights, img, bg, sp)
-            once(comp_key, components, contrast_weights(img, bg, sp), sp)
+            once(stats_key, tile_stats, img, s)
+            mean, tops = tile_stats(img, s)
+            once(boxes_key, boxes, tops, mean)
+            small = from_mean(mean)
+            found = candidate_boxes(tops, small, sp)
+            once(in_key, in_boxes, img, small, found)
             seg = segment(img, sp)
             whole = [b for b in seg.blobs if _inside(b.bbox, img.shape)]
             once("find_gripper", find_gripper, whole, fp, seg)
             once("find_object + width", obj, whole, find_gripper(whole, fp, seg), seg)
     med = {k: float(np.median(v)) * 1e3 for k, v in acc.items()}
-    seg_parts = (bg_key, weights_key, comp_key)
+    seg_parts = (stats_key, boxes_key, in_key)
     rest = "rest of segment (by difference)"
     med[rest] = max(0.0, med["segment"] - sum(med[k] for k in seg_parts))
     total = med["extract"]

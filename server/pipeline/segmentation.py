@@ -5,6 +5,12 @@ the threshold is relative to a local background estimate: a min-filtered, blurre
 low-resolution copy of the frame (bright blobs are small, so the minimum filter removes
 them and keeps the lighting), upsampled to the frame. Then the components of the bright
 pixels, each measured by its moments weighted by its contrast over the background.
+
+Coarse to fine, because full-resolution passes over the whole frame are what costs (under
+load each is a few hundred microseconds): the upsampled background over a tile is at least
+the least of the 3 × 3 low-resolution values round it, so a tile whose brightest pixel is
+not above that plus the contrast holds no bright pixel. Only boxes round the other tiles
+(a few per cent of a frame) are upsampled, thresholded and labelled.
 """
 
 from __future__ import annotations
@@ -16,9 +22,14 @@ import cv2
 import numpy as np
 
 _ERODE = np.ones((7, 7), np.uint8)
+_AROUND = np.ones((3, 3), np.uint8)
 _NEAR = np.ones((5, 5), np.uint8)
 PAD = 3
 """Pixels around a blob's box that ``axis_length`` reads by default."""
+MAX_BOXES = 32
+"""More separate boxes of candidate tiles than this: one box round them all."""
+MERGE_SLACK_PX = 65536
+"""Two boxes are measured as one when their union adds at most this many pixels."""
 
 
 @dataclass(frozen=True)
@@ -60,12 +71,34 @@ class SegmentationParams:
 # -- the background and the threshold -----------------------------------------------------------
 
 
+def tile_stats(img: np.ndarray, s: int) -> tuple[np.ndarray, np.ndarray]:
+    """The mean (rounded) and the brightest pixel of every s × s tile (uint8; the frame's
+    size a multiple of s, s at most 16): down the rows of each band of s, then across."""
+    h, w = img.shape
+    band = img.reshape(h // s, s, w)
+    top, total = band[:, 0].copy(), band[:, 0].astype(np.uint16)
+    for k in range(1, s):
+        np.maximum(top, band[:, k], out=top)
+        np.add(total, band[:, k], out=total)
+    tops, sums = top[:, 0::s].copy(), total[:, 0::s].copy()
+    for k in range(1, s):
+        np.maximum(tops, top[:, k::s], out=tops)
+        np.add(sums, total[:, k::s], out=sums)
+    return np.asarray(cv2.convertScaleAbs(sums, alpha=1.0 / (s * s))), tops
+
+
+def from_mean(mean: np.ndarray) -> np.ndarray:
+    """The background estimate from the low-resolution mean (``tile_stats``)."""
+    return np.asarray(cv2.blur(cv2.erode(mean, _ERODE), (5, 5)))
+
+
 def background_small(img: np.ndarray, params: SegmentationParams) -> np.ndarray:
     """The background estimate at 1 / ``background_scale`` of the frame's size."""
     h, w = img.shape
     s = params.background_scale
-    small = cv2.resize(img, (max(1, w // s), max(1, h // s)), interpolation=cv2.INTER_AREA)
-    return np.asarray(cv2.blur(cv2.erode(small, _ERODE), (5, 5)))
+    return from_mean(
+        cv2.resize(img, (max(1, w // s), max(1, h // s)), interpolation=cv2.INTER_AREA)
+    )
 
 
 def background(img: np.ndarray, params: SegmentationParams) -> np.ndarray:
@@ -74,6 +107,19 @@ def background(img: np.ndarray, params: SegmentationParams) -> np.ndarray:
     return np.asarray(
         cv2.resize(background_small(img, params), (w, h), interpolation=cv2.INTER_LINEAR)
     )
+
+
+def upsample(small: np.ndarray, s: int, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+    """The whole frame's upsample of ``small`` by s over columns x0 … x1 - 1 and rows
+    y0 … y1 - 1, from a crop one low-resolution pixel wider than the rectangle all round:
+    each pixel then has the same four source pixels as in the whole (the crop's own edge
+    clamping falls outside the rectangle, except where the frame ends too)."""
+    sh, sw = small.shape
+    cx0, cy0 = max(0, x0 // s - 1), max(0, y0 // s - 1)
+    cx1, cy1 = min(sw, -(-x1 // s) + 1), min(sh, -(-y1 // s) + 1)
+    crop = small[cy0:cy1, cx0:cx1]
+    up = cv2.resize(crop, ((cx1 - cx0) * s, (cy1 - cy0) * s), interpolation=cv2.INTER_LINEAR)
+    return np.asarray(up[y0 - cy0 * s : y1 - cy0 * s, x0 - cx0 * s : x1 - cx0 * s])
 
 
 def binarise(img: np.ndarray, params: SegmentationParams) -> tuple[np.ndarray, np.ndarray]:
@@ -90,8 +136,47 @@ def contrast_weights(img: np.ndarray, bg: np.ndarray, params: SegmentationParams
     weights are also the mask."""
     weights = np.asarray(cv2.subtract(img, bg))
     cv2.threshold(weights, params.contrast, 0, cv2.THRESH_TOZERO, dst=weights)
-    cv2.min(weights, 2 * params.contrast, dst=weights)  # in place: a frame is 0.4 MB
+    cv2.min(weights, 2 * params.contrast, dst=weights)
     return weights
+
+
+def _area(b: tuple[int, int, int, int]) -> int:
+    return (b[2] - b[0]) * (b[3] - b[1])
+
+
+def candidate_boxes(
+    tops: np.ndarray, small: np.ndarray, params: SegmentationParams
+) -> list[tuple[int, int, int, int]]:
+    """Disjoint boxes (x0, y0, x1, y1, in tiles) that hold every component whole.
+
+    A component's pixels are 8-connected and lie in tiles that can hold a bright pixel, so
+    its tiles are an 8-connected group, inside the box of the group's outer contour (or of
+    the group round it, if it lies in a hole of one). Boxes that overlap are merged, so no
+    component reaches from one box into another; so are boxes whose union adds at most
+    ``MERGE_SLACK_PX`` pixels: a box costs a dozen OpenCV calls whatever its size.
+    """
+    slack = MERGE_SLACK_PX // params.background_scale**2
+    least = cv2.erode(cv2.add(small, params.contrast), _AROUND)  # saturates: 255, none
+    cand = cv2.compare(tops, least, cv2.CMP_GE)  # GE: a grey level of margin
+    contours, _ = cv2.findContours(cand, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    rects = [cv2.boundingRect(c) for c in contours]
+    if len(rects) > MAX_BOXES:  # a noisy frame: one box round them all
+        rects = [cv2.boundingRect(cand)]
+    boxes = [(x, y, x + w, y + h) for x, y, w, h in rects]
+    merged = True
+    while merged:  # passes until no two overlap (few: the boxes are few)
+        merged, out = False, list[tuple[int, int, int, int]]()
+        for b in boxes:
+            for k, a in enumerate(out):
+                u = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+                overlap = a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+                if overlap or _area(u) - _area(a) - _area(b) <= slack:
+                    out[k], merged = u, True
+                    break
+            else:
+                out.append(b)
+        boxes = out
+    return boxes
 
 
 # -- segmentation -------------------------------------------------------------------------------
@@ -99,15 +184,21 @@ def contrast_weights(img: np.ndarray, bg: np.ndarray, params: SegmentationParams
 
 class Segmentation:
     """The blobs of one frame with their weights, and what measuring them further reads:
-    the frame and its background (neither may change meanwhile)."""
+    the frame and its background estimate (the frame must not change meanwhile)."""
 
     def __init__(
-        self, blobs: list[Blob], image: np.ndarray, bg: np.ndarray, weights: dict[int, np.ndarray]
+        self,
+        blobs: list[Blob],
+        image: np.ndarray,
+        weights: dict[int, np.ndarray],
+        small: np.ndarray,
+        scale: int,
+        full: np.ndarray | None = None,
     ) -> None:
         self.blobs = blobs
         self.image = image
-        self._bg = bg
         self._weights = weights
+        self._small, self._scale, self._full = small, scale, full
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -123,10 +214,16 @@ class Segmentation:
         """The blob's pixels (bool) over its bounding box."""
         return np.asarray(self._weights[blob.label] != 0)
 
+    def background(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+        """The full-resolution background (uint8) over columns x0 … x1 - 1, rows y0 … y1 - 1."""
+        if self._full is not None:
+            return self._full[y0:y1, x0:x1]
+        return upsample(self._small, self._scale, x0, y0, x1, y1)
+
     def above(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
-        """Grey level above the local background, 0 below it (uint8), over columns
-        x0 … x1 - 1 and rows y0 … y1 - 1."""
-        return np.asarray(cv2.subtract(self.image[y0:y1, x0:x1], self._bg[y0:y1, x0:x1]))
+        """Grey level above the local background, 0 below it (uint8), over the rectangle."""
+        img = self.image[y0:y1, x0:x1]
+        return np.asarray(cv2.subtract(img, self.background(x0, y0, x1, y1)))
 
 
 def _measure(area: int, weight: np.ndarray, x: int, y: int, label: int) -> Blob | None:
@@ -151,41 +248,71 @@ def _measure(area: int, weight: np.ndarray, x: int, y: int, label: int) -> Blob 
     )
 
 
-def components(weights: np.ndarray, params: SegmentationParams) -> dict[Blob, np.ndarray]:
-    """The 8-connected components of the nonzero ``weights`` of at least ``min_area``
-    pixels: each blob and its weights over its bounding box."""
-    # Outer contours give the components' boxes without a labelling pass over the frame
-    # (connectedComponentsWithStats is several times slower than the whole of this); in
-    # RETR_CCOMP every component's outer boundary is at the top level, islands in holes too.
+def components(
+    weights: np.ndarray, params: SegmentationParams, x0: int = 0, y0: int = 0, label: int = 0
+) -> dict[Blob, np.ndarray]:
+    """The 8-connected components of the nonzero ``weights`` (whose top-left pixel is
+    (x0, y0) in the frame) of at least ``min_area`` pixels: each blob and its weights over
+    its bounding box, numbered from ``label``."""
+    # Outer contours give the components' boxes without a labelling pass (OpenCV's
+    # connectedComponentsWithStats is several times slower than all of this); in RETR_CCOMP
+    # every component's outer boundary is at the top level, islands in holes too.
     contours, hierarchy = cv2.findContours(weights, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    outer = [c for k, c in enumerate(contours) if hierarchy[0][k][3] < 0]
+    rects = [cv2.boundingRect(c) for c in outer]
     found: dict[Blob, np.ndarray] = {}
-    for n, contour in enumerate(contours):
-        if hierarchy[0][n][3] >= 0:
-            continue  # a hole's boundary
-        x, y, w, h = cv2.boundingRect(contour)
+    for n, (contour, (x, y, w, h)) in enumerate(zip(outer, rects, strict=True)):
         if w * h < params.min_area:
             continue  # too few pixels whatever it holds (noise: most contours)
         weight = weights[y : y + h, x : x + w]
-        # Other components may reach into the box: keep the pixels connected to the contour.
-        count, labels = cv2.connectedComponents(weight, connectivity=8)
-        if count > 2:
-            cx, cy = contour[0, 0]
-            weight = weight * (labels == labels[cy - y, cx - x])
+        # Another component reaching into the box: keep the pixels connected to the contour.
+        others = (r for k, r in enumerate(rects) if k != n)
+        if any(u < x + w and x < u + uw and v < y + h and y < v + vh for u, v, uw, vh in others):
+            count, labels = cv2.connectedComponents(weight, connectivity=8)
+            if count > 2:
+                cx, cy = contour[0, 0]
+                weight = weight * (labels == labels[cy - y, cx - x])
         area = cv2.countNonZero(weight)
         if area < params.min_area:
             continue
-        blob = _measure(area, weight, x, y, n)
+        blob = _measure(area, weight, x0 + x, y0 + y, label + n)
         if blob is not None:
             found[blob] = weight
     return found
 
 
-def segment(img: np.ndarray, params: SegmentationParams | None = None) -> Segmentation:
-    """Connected bright components of a grey frame, with their moments."""
-    params = params or SegmentationParams()
+def segment_whole(img: np.ndarray, params: SegmentationParams) -> Segmentation:
+    """``segment`` over the whole frame: the background upsampled, thresholded, labelled."""
     bg = background(img, params)
     found = components(contrast_weights(img, bg, params), params)
-    return Segmentation(list(found), img, bg, {b.label: wt for b, wt in found.items()})
+    by_label = {b.label: wt for b, wt in found.items()}
+    return Segmentation(list(found), img, by_label, bg, 1, full=bg)
+
+
+def segment_tiled(img: np.ndarray, params: SegmentationParams) -> Segmentation:
+    """``segment`` coarse to fine (the frame's size a multiple of the background scale)."""
+    s = params.background_scale
+    mean, tops = tile_stats(img, s)
+    small = from_mean(mean)
+    found: dict[Blob, np.ndarray] = {}
+    for n, (tx0, ty0, tx1, ty1) in enumerate(candidate_boxes(tops, small, params)):
+        x0, y0, x1, y1 = tx0 * s, ty0 * s, tx1 * s, ty1 * s
+        bg = upsample(small, s, x0, y0, x1, y1)
+        box = contrast_weights(img[y0:y1, x0:x1], bg, params)
+        found.update(components(box, params, x0, y0, n << 16))  # labels unique
+    by_label = {b.label: wt for b, wt in found.items()}
+    return Segmentation(list(found), img, by_label, small, s)
+
+
+def segment(img: np.ndarray, params: SegmentationParams | None = None) -> Segmentation:
+    """Connected bright components of a grey frame, with their moments: coarse to fine
+    where the frame's size is a multiple of the background scale, else over the whole."""
+    params = params or SegmentationParams()
+    h, w = img.shape
+    s = params.background_scale
+    if h % s or w % s or not 1 < s <= 16:
+        return segment_whole(img, params)
+    return segment_tiled(img, params)
 
 
 # -- measures of one blob -----------------------------------------------------------------------
@@ -217,17 +344,20 @@ def axis_length(seg: Segmentation, blob: Blob, bin_px: float = 1.0, pad: int = P
     x0, y0, x1, y1 = max(0, x - pad), max(0, y - pad), min(ww, x + w + pad), min(hh, y + h + pad)
     own = np.zeros((y1 - y0, x1 - x0), np.uint8)
     own[y - y0 : y - y0 + h, x - x0 : x - x0 + w] = seg.weights(blob)
-    # The blob and the pixels 2 px round it: the ramps the threshold cut.
-    ys, xs = np.nonzero(cv2.dilate(own, _NEAR))
-    grey = seg.above(x0, y0, x1, y1)[ys, xs]
-    d0, d1 = math.cos(blob.orientation), math.sin(blob.orientation)
-    along = (xs + (x0 - blob.centroid[0])) * d0 + (ys + (y0 - blob.centroid[1])) * d1
+    # The blob and the pixels 2 px round it (the ramps the threshold cut), over the box.
+    grey = np.where(cv2.dilate(own, _NEAR), seg.above(x0, y0, x1, y1), 0)
+    cu, cv = blob.centroid
+    along = np.add.outer(
+        (np.arange(y0, y1) - cv) * math.sin(blob.orientation),
+        (np.arange(x0, x1) - cu) * math.cos(blob.orientation),
+    )
     start = float(along.min()) - bin_px  # an empty bin before the profile, and one after
-    bins = ((along - start) / bin_px).astype(np.intp)
-    profile = np.bincount(bins, weights=grey, minlength=int(bins.max()) + 2)
+    bins = ((along - start) / bin_px).astype(np.intp).ravel()
+    profile = np.bincount(bins, weights=grey.ravel(), minlength=int(bins.max()) + 2)
     centres = start + (np.arange(len(profile)) + 0.5) * bin_px
-    core = np.abs(centres) < blob.length / 4
-    half = 0.5 * float(np.median(profile[core])) if core.any() else 0.0
+    core = np.sort(profile[np.abs(centres) < blob.length / 4])
+    m = len(core)
+    half = 0.25 * float(core[(m - 1) // 2] + core[m // 2]) if m else 0.0  # half the median
     if half <= 0:
         return blob.length  # no core to measure against
     bright = np.nonzero(profile >= half)[0]
