@@ -156,8 +156,10 @@ def candidate_boxes(
     ``MERGE_SLACK_PX`` pixels: a box costs a dozen OpenCV calls whatever its size.
     """
     slack = MERGE_SLACK_PX // params.background_scale**2
-    least = cv2.erode(cv2.add(small, params.contrast), _AROUND)  # saturates: 255, none
-    cand = cv2.compare(tops, least, cv2.CMP_GE)  # GE: a grey level of margin
+    # The least threshold level round each tile (255 where none can be exceeded).
+    # A tile passes if its brightest pixel reaches it: GE, a grey level of margin.
+    least = cv2.erode(cv2.add(small, params.contrast), _AROUND)
+    cand = cv2.compare(tops, least, cv2.CMP_GE)
     contours, _ = cv2.findContours(cand, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     rects = [cv2.boundingRect(c) for c in contours]
     if len(rects) > MAX_BOXES:  # a noisy frame: one box round them all
