@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -184,10 +185,41 @@ def sample_trial(index: int, seed: int, delta_range: Span, r: Ranges) -> TrialSp
     )
 
 
-def trials(scenario: Scenario, per_range: int, seed: int) -> list[TrialSpec]:
+Stream = Literal["evaluation", "tuning"]
+
+STREAM_BASE: dict[str, int] = {"evaluation": 0, "tuning": 1 << 62}
+"""Where each stream's trial seeds start. A trial is a function of its one integer seed (its
+unknowns here, its world's components through ``SeedSequence``), so two streams whose seeds
+lie in disjoint intervals share no trial: every evaluation seed is below ``SEED_SPAN``
+(< 2⁵²), far below the first tuning seed (2⁶²). No table1 or disturbance trial, for any
+--seed, can be a trial a gain was tuned on."""
+MAX_SEED = (1 << 32) - 1
+"""The largest --seed."""
+MAX_PER_RANGE = 10_007
+"""Trials per δ range: index i < 10_007 keeps the ranges' seeds apart."""
+MAX_RANGES = 99
+"""δ ranges: k · 10_007 + i < 1_000_003 keeps one --seed's trials apart from the next's."""
+SEED_SPAN = (MAX_SEED + 1) * 1_000_003
+"""Every seed of a stream lies in [base, base + SEED_SPAN)."""
+
+
+def trial_seed(stream: Stream, seed: int, k: int, i: int) -> int:
+    """The seed of trial ``i`` of δ range ``k`` under --seed ``seed`` in ``stream``
+    (one-to-one within the limits above, which it refuses to leave)."""
+    if not 0 <= seed <= MAX_SEED:
+        raise ValueError(f"seed must be in 0..{MAX_SEED}, not {seed}")
+    if not (0 <= k < MAX_RANGES and 0 <= i < MAX_PER_RANGE):
+        raise ValueError(f"at most {MAX_RANGES} δ ranges of {MAX_PER_RANGE} trials each")
+    return STREAM_BASE[stream] + seed * 1_000_003 + k * 10_007 + i
+
+
+def trials(
+    scenario: Scenario, per_range: int, seed: int, stream: Stream = "evaluation"
+) -> list[TrialSpec]:
+    """``per_range`` trials per δ range; ``stream`` "tuning" for the gain sweep alone."""
     out = []
     for k, dr in enumerate(scenario.protocol.delta_ranges_deg):
         for i in range(per_range):
             span = (float(dr[0]), float(dr[1]))
-            out.append(sample_trial(i, seed * 1_000_003 + k * 10_007 + i, span, scenario.ranges))
+            out.append(sample_trial(i, trial_seed(stream, seed, k, i), span, scenario.ranges))
     return out

@@ -61,7 +61,8 @@ class TrialResult:
 def make_rig(spec: TrialSpec, physics: str | None = None) -> SimRig:
     """The trial's rig; ``physics``: its world's backend (default: the rig's)."""
     return SimRig(
-        seed=spec.seed % (1 << 31),
+        # The whole seed: the tuning stream's seeds differ from evaluation's only above 2³¹.
+        seed=spec.seed,
         time_scale=0.0,
         head=spec.head,
         stand_axes_mm=spec.stand_axes_mm,
