@@ -46,7 +46,9 @@ def test_table1_prints_the_papers_layout_and_writes_json(tmp_path: Path, capsys)
 def test_every_method_runs_the_same_trials() -> None:
     sc = Scenario()
     spec = trials(sc, 1, 3)[1]
-    jobs = [Job(spec, m, None, sc.protocol) for m in ("paper", "adaptive", "broyden", "oracle")]
+    jobs = [
+        Job(spec, m, None, sc.protocol, 0.9) for m in ("paper", "adaptive", "broyden", "oracle")
+    ]
     results = run_jobs(jobs)
     assert [r.method for r in results] == ["paper", "adaptive", "broyden", "oracle"]
     assert len({(r.seed, r.delta_deg) for r in results}) == 1
@@ -71,7 +73,7 @@ def test_delta_ranges_are_set_by_the_stand() -> None:
 def test_each_disturbance_is_survived_by_adaptive(kind: str) -> None:
     sc = Scenario()
     spec = trials(sc, 1, 5)[1]
-    (r,) = run_jobs([Job(spec, "adaptive", kind, sc.protocol)])
+    (r,) = run_jobs([Job(spec, "adaptive", kind, sc.protocol, 0.9)])
     assert r.disturbance == kind
     assert r.success, r
 
@@ -91,7 +93,7 @@ def test_scenario_file_overrides_and_refuses_unknown_keys(tmp_path: Path) -> Non
 def test_summary_counts_outcomes() -> None:
     sc = Scenario()
     spec = trials(sc, 1, 2)[0]
-    results = run_jobs([Job(spec, "lsq", None, sc.protocol)])
+    results = run_jobs([Job(spec, "lsq", None, sc.protocol, 0.9)])
     (row,) = summarise(results)["rows"]
     assert row["n"] == 1 and sum(row["outcomes"].values()) == 1
 
@@ -111,7 +113,7 @@ def test_a_trial_is_a_function_of_its_seed_even_on_a_busy_machine() -> None:
     def results() -> list[dict]:
         out = []
         for spec in specs:
-            r = asyncio.run(run_trial(spec, "lsq", ProtocolConfig())).as_dict()
+            r = asyncio.run(run_trial(spec, "lsq", ProtocolConfig(), gain=0.9)).as_dict()
             r.pop("wall_s")
             out.append(r)
         return out

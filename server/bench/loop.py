@@ -18,6 +18,9 @@ from server.control.grasp import GraspParams, approach_step
 from server.pipeline.estimator import METHODS, DisplacementEstimator, StereoObservation
 from server.pipeline.features import FeatureParams, extract
 
+BENCH_GAIN = 0.9
+"""K of eq 8 for the bench's timed trials: it times trials, so any one gain does (0.9 is the
+README's Table 1 at one gain)."""
 PAPER_HZ = (2.5, 3.0)
 """The paper's loop rate."""
 
@@ -191,7 +194,7 @@ def experiments(
     try:
         for n in trial_counts:
             specs = trials(scenario, -(-n // 3), seed)[:n]
-            jobs = [Job(s, method, None, scenario.protocol) for s in specs]
+            jobs = [Job(s, method, None, scenario.protocol, BENCH_GAIN) for s in specs]
             one: float | None = None
             for w in workers:
                 gc.collect()
@@ -237,7 +240,9 @@ def world_physics(n: int, method: str = "lsq", seed: int = 1) -> list[dict[str, 
     try:
         for spec in specs:
             for physics in PHYSICS:
-                r = asyncio.run(run_trial(spec, method, scenario.protocol, physics=physics))
+                r = asyncio.run(
+                    run_trial(spec, method, scenario.protocol, physics=physics, gain=BENCH_GAIN)
+                )
                 walls[physics].append(r.wall_s)
                 ok[physics] += r.success
     finally:

@@ -1,9 +1,8 @@
-"""``graspd experiment table1 | disturbance``."""
+"""``graspd experiment table1 | disturbance | gains``."""
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -18,7 +17,7 @@ def add_experiment_parser(sub: Subparsers[argparse.ArgumentParser], parents: lis
     p = sub.add_parser(
         "experiment",
         parents=parents,
-        help="reproduce the paper's Table 1 on the simulated rig; disturbance runs",
+        help="reproduce the paper's Table 1 on the simulated rig; disturbance runs; gains",
     )
     kinds = p.add_subparsers(dest="experiment", required=True, metavar="EXPERIMENT")
     for name, text in (
@@ -38,7 +37,13 @@ def add_experiment_parser(sub: Subparsers[argparse.ArgumentParser], parents: lis
             "--gain",
             type=float,
             metavar="K",
-            help="one proportional gain (eq 8's K_x = K_y = K_z) for every method",
+            help="one proportional gain (eq 8's K_x = K_y = K_z) forced on every method",
+        )
+        k.add_argument(
+            "--gains",
+            metavar="FILE",
+            help="each method's tuned gain, from `graspd experiment gains --out FILE`"
+            " (default: scenarios/gains.toml, the project's measured one)",
         )
         k.add_argument("--json", metavar="PATH", help="write summary and every trial here")
         k.add_argument("--plot", metavar="DIR", help="write approach curves (PNG) here")
@@ -58,6 +63,9 @@ def add_experiment_parser(sub: Subparsers[argparse.ArgumentParser], parents: lis
                 "--kinds", default="all", help="comma-separated disturbances, or all (default)"
             )
         k.set_defaults(func=main_experiment)
+    from server.experiments.gains_cli import add_gains_parser
+
+    add_gains_parser(kinds, parents)
 
 
 def _methods(text: str) -> list[str]:
@@ -72,12 +80,18 @@ def _methods(text: str) -> list[str]:
 
 def main_experiment(args: argparse.Namespace) -> int:
     from server.experiments.cluster import check_address
-    from server.experiments.scenario import Scenario, load_scenario
+    from server.experiments.scenario import MAX_PER_RANGE, MAX_SEED, Scenario, load_scenario
     from server.experiments.trial import DISTURBANCES
     from server.tables import ConfigError
 
-    if args.trials_per_range < 1 or args.workers < 1:
-        print("graspd: --trials-per-range and --workers must be at least 1", file=sys.stderr)
+    if not 1 <= args.trials_per_range <= MAX_PER_RANGE or args.workers < 1:
+        print(
+            f"graspd: --trials-per-range must be in 1..{MAX_PER_RANGE}, --workers at least 1",
+            file=sys.stderr,
+        )
+        return 2
+    if not 0 <= args.seed <= MAX_SEED:
+        print(f"graspd: --seed must be in 0..{MAX_SEED}", file=sys.stderr)
         return 2
     if args.scheduler is not None:
         if args.workers != 1:
@@ -100,15 +114,14 @@ def main_experiment(args: argparse.Namespace) -> int:
     except ConfigError as e:
         print(f"graspd: {e}", file=sys.stderr)
         return 2
-    if args.gain is not None:
-        if not 0 < args.gain <= 1.5:
-            print("graspd: --gain must be in (0, 1.5]", file=sys.stderr)
-            return 2
-        k = (args.gain,) * 3
-        scenario = dataclasses.replace(
-            scenario, protocol=dataclasses.replace(scenario.protocol, gains=k, gains_ours=k)
-        )
     methods = _methods(args.method)
+    from server.experiments.gains_cli import resolve_gains
+
+    try:
+        gains = resolve_gains(methods, scenario, args.gains, args.gain)
+    except ValueError as e:
+        print(f"graspd: {e}", file=sys.stderr)
+        return 2
     kinds: list[str | None] = [None]
     if args.experiment == "disturbance":
         kinds = list(DISTURBANCES) if args.kinds == "all" else args.kinds.split(",")
@@ -118,11 +131,15 @@ def main_experiment(args: argparse.Namespace) -> int:
                 f"graspd: unknown disturbance(s) {bad}; choose from {DISTURBANCES}", file=sys.stderr
             )
             return 2
-    return _sweep(args, scenario, methods, kinds)
+    return _sweep(args, scenario, methods, kinds, gains)
 
 
 def _sweep(
-    args: argparse.Namespace, scenario: Any, methods: list[str], kinds: list[str | None]
+    args: argparse.Namespace,
+    scenario: Any,
+    methods: list[str],
+    kinds: list[str | None],
+    gains: dict[str, tuple[float, str]],
 ) -> int:
     from server.experiments.cluster import ClusterError, iter_dask
     from server.experiments.report import intervals_table, plot_curves, summarise, table
@@ -138,7 +155,9 @@ def _sweep(
     from server.experiments.trial import TrialResult
 
     specs = trials(scenario, args.trials_per_range, args.seed)
-    jobs = [Job(s, m, k, scenario.protocol) for k in kinds for s in specs for m in methods]
+    jobs = [
+        Job(s, m, k, scenario.protocol, *gains[m]) for k in kinds for s in specs for m in methods
+    ]
     digest = scenario_digest(scenario)
     results: list[TrialResult | None] = [None] * len(jobs)
     if args.resume:
@@ -159,6 +178,7 @@ def _sweep(
         "workers": args.workers,
         "scheduler": args.scheduler,
         "scenario": args.scenario,
+        "gains": {m: {"gain": k, "from": src} for m, (k, src) in gains.items()},
     }
     out = SweepFile(Path(args.json), meta, digest, len(jobs)) if args.json else None
     for r in results:

@@ -56,16 +56,16 @@ def summarise(results: list[TrialResult]) -> dict[str, Any]:
                 "wall_s": float(sum(r.wall_s for r in rs)),
                 "outcomes": {o: sum(r.outcome == o for r in rs) for o in {r.outcome for r in rs}},
                 "vs_paper": _paired(rs, groups.get((dr, BASELINE, dist), [])),
-                "gain": _gain(rs),
+                "gain": _one({r.gain for r in rs}),
+                "gain_from": _one({r.gain_from for r in rs}),
             }
         )
     return {"rows": rows, "baseline": BASELINE}
 
 
-def _gain(rs: list[TrialResult]) -> float | None:
-    """The gain K the row's trials ran with (None if they differ or are not known)."""
-    gains = {r.gain for r in rs}
-    return gains.pop() if len(gains) == 1 else None
+def _one(values: set[Any]) -> Any:
+    """What the row's trials share (their gain K, where it came from); None if they differ."""
+    return values.pop() if len(values) == 1 else None
 
 
 def _paired(ours: list[TrialResult], theirs: list[TrialResult]) -> dict[str, Any] | None:
@@ -94,7 +94,7 @@ def intervals_table(summary: dict[str, Any]) -> str:
     """Each row with its 95 % intervals and its paired p-values against the paper's method
     on the same trials (success: McNemar; error and repetitions: Wilcoxon signed-rank)."""
     lines = [
-        f"{'method':16} {'K':>4} {'δ range':>9} {'n':>4}  {'success [95 % CI]':>20}  "
+        f"{'method':16} {'K':>4} {'K from':20} {'δ range':>9} {'n':>4}  {'success [95 % CI]':>20}  "
         f"{'error mm [95 % CI]':>21}  {'repetitions [95 % CI]':>22}  "
         f"{'p succ.':>7} {'p err.':>7} {'p rep.':>7}  other outcomes"
     ]
@@ -116,9 +116,10 @@ def intervals_table(summary: dict[str, Any]) -> str:
         other = ", ".join(f"{k} {v}" for k, v in sorted(r["outcomes"].items()) if k != "succeeded")
         dr = "{:g}-{:g}°".format(*r["delta_range_deg"])
         gain = "-" if r.get("gain") is None else f"{r['gain']:g}"
+        source = r.get("gain_from") or "-"
         lines.append(
-            f"{name:16} {gain:>4} {dr:>9} {r['n']:>4}  {succ:>20}  {err:>21}  {rep:>22}  {ps}  "
-            f"{other or '-'}"
+            f"{name:16} {gain:>4} {source:20} {dr:>9} {r['n']:>4}  {succ:>20}  {err:>21}  "
+            f"{rep:>22}  {ps}  {other or '-'}"
         )
     return "\n".join(lines)
 
@@ -174,7 +175,9 @@ def table(summary: dict[str, Any], title: str = "Table 1") -> str:
         lines.append(f"{name:22}{n:>5}  {''.join(cells)}")
     lines.append("succ.: object held after the lift; err.: mean true distance (mm) from the")
     lines.append("gripper to the reference point when the loop stopped; rep.: mean repetitions;")
-    lines.append("K: the proportional gain of eq 8 the method ran with.")
+    sources = sorted({str(r.get("gain_from")) for r in rows})
+    lines.append(f"K: the proportional gain of eq 8 the method ran with, from {', '.join(sources)}")
+    lines.append("(forced: --gain K on every method; else the tuned gains file).")
     return "\n".join(lines)
 
 

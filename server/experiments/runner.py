@@ -32,7 +32,11 @@ class Job:
     disturbance: str | None
     """What disturbs the rig in the middle of the approach; None: nothing."""
     protocol: ProtocolConfig
-    """Gains, tolerance, repetitions."""
+    """D_x, tolerance, repetitions."""
+    gain: float
+    """K of eq 8 on every axis, for this method (a gains file's, or forced)."""
+    gain_from: str = "forced"
+    """Where ``gain`` came from: a gains file's path, or "forced"."""
 
 
 def _quiet() -> None:
@@ -45,7 +49,16 @@ def run_job(job: Job) -> TrialResult:
     """One job, start to end, in a fresh event loop: what a worker process or a Dask
     worker runs."""
     _quiet()
-    return asyncio.run(run_trial(job.spec, job.method, job.protocol, job.disturbance))
+    return asyncio.run(
+        run_trial(
+            job.spec,
+            job.method,
+            job.protocol,
+            job.disturbance,
+            gain=job.gain,
+            gain_from=job.gain_from,
+        )
+    )
 
 
 def _run_chunk(jobs: list[Job]) -> list[TrialResult]:

@@ -75,11 +75,6 @@ class ProtocolConfig:
     """Ranges of the inclination δ, set by where the stand stands."""
     d_x_mm: float = 40.0
     tolerance_mm: float = 1.0
-    gains: tuple[float, float, float] = (0.6, 0.6, 0.6)
-    """K_x, K_y, K_z of eq 8 for the paper's method and the Broyden baseline."""
-    gains_ours: tuple[float, float, float] = (0.9, 0.9, 0.9)
-    """The same for lsq, adaptive and the oracle, whose estimates are accurate to a few per
-    cent: a near-deadbeat gain is stable for them and saves repetitions."""
     max_repetitions: int = 30
     disturb_at_repetition: int = 1
     """Disturbance runs: applied as this repetition's move goes out, so the next look sees

@@ -1,9 +1,9 @@
 """A sweep's JSON written as its trials finish, and a sweep resumed from it.
 
-Each trial in the file is keyed by its seed, method, disturbance and scenario (a digest of
-the ranges and protocol it was drawn under): a resumed sweep takes from the file exactly the
-trials it would run again with the same key, and runs only the rest. The file is replaced
-atomically (written beside, then renamed), so a run killed at any point leaves the last
+Each trial in the file is keyed by its seed, method, disturbance, scenario (a digest of
+the ranges and protocol it was drawn under) and gain K: a resumed sweep takes from the file
+exactly the trials it would run again with the same key, and runs only the rest. The file
+is replaced atomically (written beside, then renamed), so a run killed at any point leaves the last
 complete version: ``meta.complete`` is false until every trial is in.
 """
 
@@ -21,8 +21,8 @@ from server.experiments.runner import Job
 from server.experiments.scenario import Scenario
 from server.experiments.trial import TrialResult
 
-TrialKey = tuple[int, str, str | None, str]
-"""Seed, method, disturbance, scenario digest."""
+TrialKey = tuple[int, str, str | None, str, float | None]
+"""Seed, method, disturbance, scenario digest, gain K."""
 
 _FIELDS = {f.name for f in dataclasses.fields(TrialResult)}
 
@@ -38,7 +38,7 @@ def scenario_digest(scenario: Scenario) -> str:
 
 
 def job_key(job: Job, scenario: str) -> TrialKey:
-    return (job.spec.seed, job.method, job.disturbance, scenario)
+    return (job.spec.seed, job.method, job.disturbance, scenario, job.gain)
 
 
 def trial_record(result: TrialResult, scenario: str) -> dict[str, Any]:
@@ -61,7 +61,8 @@ def load_partial(path: Path) -> dict[TrialKey, TrialResult]:
     for n, t in enumerate(trials):
         try:
             result = TrialResult(**{k: v for k, v in t.items() if k in _FIELDS})
-            key = (int(t["seed"]), str(t["method"]), t["disturbance"], str(t["scenario"]))
+            gain = None if t.get("gain") is None else float(t["gain"])
+            key = (int(t["seed"]), str(t["method"]), t["disturbance"], str(t["scenario"]), gain)
         except (TypeError, KeyError, AttributeError) as e:
             why = f"cannot resume from {path}: trial {n} is malformed ({e!r})"
             raise SweepFileError(why) from None

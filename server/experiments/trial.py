@@ -50,9 +50,11 @@ class TrialResult:
     repetitions: int
     wall_s: float
     curve: list[list[float]] = field(default_factory=list)
+    """Per repetition, the true per-axis distance |reference − P| (x, y, z), mm."""
     gain: float | None = None
     """K of eq 8 the trial ran with (K_x = K_y = K_z), so that every table can say it."""
-    """Per repetition, the true per-axis distance |reference − P| (x, y, z), mm."""
+    gain_from: str | None = None
+    """Where that K came from: a gains file's path, or "forced" (--gain)."""
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -96,13 +98,17 @@ async def run_trial(
     protocol: ProtocolConfig,
     disturbance: str | None = None,
     physics: str | None = None,
+    *,
+    gain: float,
+    gain_from: str = "forced",
 ) -> TrialResult:
-    """One trial; a set-up that breaks is an ``error`` result, not the end of the run."""
+    """One trial at the proportional gain K = ``gain`` on every axis (eq 8); a set-up that
+    breaks is an ``error`` result, not the end of the run."""
     t0 = time.monotonic()
     try:
-        return await _run_trial(spec, method, protocol, disturbance, t0, physics)
+        result = await _run_trial(spec, method, protocol, gain, disturbance, t0, physics)
     except Exception as e:
-        return TrialResult(
+        result = TrialResult(
             index=spec.index,
             seed=spec.seed,
             delta_range=spec.delta_range,
@@ -117,12 +123,15 @@ async def run_trial(
             repetitions=0,
             wall_s=time.monotonic() - t0,
         )
+    result.gain, result.gain_from = gain, gain_from
+    return result
 
 
 async def _run_trial(
     spec: TrialSpec,
     method: str,
     protocol: ProtocolConfig,
+    gain: float,
     disturbance: str | None,
     t0: float,
     physics: str | None = None,
@@ -133,15 +142,13 @@ async def _run_trial(
     # Frames when the loop looks, not at 25 per wall second: a trial, its frames' noise
     # included, is then a function of its seed (CameraConfig.on_demand).
     cfg.cameras.left.on_demand = cfg.cameras.right.on_demand = True
-    ours = method in ("lsq", "adaptive", "oracle")
-    k_x, k_y, k_z = protocol.gains_ours if ours else protocol.gains
     cfg.control = ControlConfig(
         # Off while the operator sets the rig up (the stand moves, the heads are re-aimed by
         # hand): a loop verging then learns from motion it did not make. The grasp verges.
         vergence_at_start=False,
-        k_x=k_x,
-        k_y=k_y,
-        k_z=k_z,
+        k_x=gain,
+        k_y=gain,
+        k_z=gain,
         d_x_mm=protocol.d_x_mm,
         tolerance_mm=protocol.tolerance_mm,
         max_repetitions=protocol.max_repetitions,
@@ -207,5 +214,4 @@ async def _run_trial(
         repetitions=len(record.repetitions),
         wall_s=time.monotonic() - t0,
         curve=curve,
-        gain=k_x,
     )
