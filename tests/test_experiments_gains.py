@@ -229,6 +229,18 @@ def test_a_forced_gain_says_so(tmp_path: Path, capsys) -> None:
     assert {(r["gain"], r["gain_from"]) for r in rows} == {(0.7, "forced")}
 
 
+@pytest.mark.slow
+def test_disturbance_runs_at_the_shipped_gains_by_default(tmp_path: Path, capsys) -> None:
+    js = tmp_path / "d.json"
+    code = main(["experiment", "disturbance", "--method", "paper", "--kinds", "baseline",
+                 "--trials-per-range", "1", "--json", str(js)])  # fmt: skip
+    assert code == 0
+    k = load_gains(DEFAULT_PATH).gains["paper"]
+    assert f"paper / baseline K {k:g}" in capsys.readouterr().out
+    rows = json.loads(js.read_text())["rows"]
+    assert {(r["gain"], r["gain_from"]) for r in rows} == {(k, "scenarios/gains.toml")}
+
+
 def test_the_default_is_the_shipped_file(capsys) -> None:
     from server.experiments.gains_cli import resolve_gains
 

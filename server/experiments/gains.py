@@ -74,14 +74,15 @@ def best(figures: Iterable[GainFigures]) -> GainFigures:
 
 
 def figures(results: Iterable[TrialResult]) -> dict[str, list[GainFigures]]:
-    """Per method, its figures at each gain it ran with (in increasing gain)."""
+    """Per method (in ``ALL``'s order), its figures at each gain it ran with (increasing)."""
     groups: dict[tuple[str, float], list[TrialResult]] = defaultdict(list)
     for r in results:
         if r.gain is None:
             raise ValueError(f"trial {r.seed} ({r.method}) has no gain")
         groups[(r.method, r.gain)].append(r)
     out: dict[str, list[GainFigures]] = defaultdict(list)
-    for (method, gain), rs in sorted(groups.items()):
+    order = {m: i for i, m in enumerate(ALL)}  # the tables' order of methods
+    for (method, gain), rs in sorted(groups.items(), key=lambda kv: (order[kv[0][0]], kv[0][1])):
         errors = [r.error_mm for r in rs if r.error_mm is not None]
         outcomes: dict[str, int] = defaultdict(int)
         for r in rs:

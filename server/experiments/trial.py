@@ -63,7 +63,8 @@ class TrialResult:
 def make_rig(spec: TrialSpec, physics: str | None = None) -> SimRig:
     """The trial's rig; ``physics``: its world's backend (default: the rig's)."""
     return SimRig(
-        # The whole seed: the tuning stream's seeds differ from evaluation's only above 2³¹.
+        # The whole seed: mod 2³¹, a tuning trial (2⁶² above an evaluation one) would get
+        # that evaluation trial's world.
         seed=spec.seed,
         time_scale=0.0,
         head=spec.head,
