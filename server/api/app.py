@@ -18,6 +18,7 @@ from server.api import (
     endpoints_session,
     endpoints_sim,
     endpoints_state,
+    endpoints_target,
 )
 from server.api.auth import Auth
 from server.api.context import API_STATE, ApiState, rig_state
@@ -48,6 +49,7 @@ def registry() -> Registry:
         [
             *endpoints_state.ENDPOINTS,
             *endpoints_grasp.ENDPOINTS,
+            *endpoints_target.ENDPOINTS,
             *endpoints_safety.ENDPOINTS,
             *endpoints_jog.ENDPOINTS,
             *endpoints_sim.ENDPOINTS,

@@ -51,6 +51,12 @@ async def place_object(ctx: Context, params: dict[str, Any]) -> Any:
     return {"object": rig.truth().as_dict()["object"]}
 
 
+async def add_object(ctx: Context, params: dict[str, Any]) -> Any:
+    rig = ctx.api.rig()
+    rig.add_object(params["x"], params["y"], params["z"], params.get("shape", "cylinder"))
+    return {"objects": len(rig.truth().objects)}
+
+
 async def move_stand(ctx: Context, params: dict[str, Any]) -> Any:
     rig = ctx.api.rig()
     # Every parameter was checked before this runs: nothing moves half-way.
@@ -103,6 +109,19 @@ ENDPOINTS = [
             Param("shape", "string", "cylinder (default) or box.", choices=("cylinder", "box")),
         ),
         mutates=True, simulated=True, summary="Place the object.",
+    ),
+    Endpoint(
+        "sim.add_object", add_object, "POST", "sim/objects",
+        params=(
+            number("x", "The new object's base centre, robot frame (mm).",
+                   -OBJECT_XY_MM, OBJECT_XY_MM, required=True),
+            number("y", "", -OBJECT_XY_MM, OBJECT_XY_MM, required=True),
+            number("z", "", *OBJECT_Z_MM, required=True),
+            Param("shape", "string", "cylinder (default) or box.", choices=("cylinder", "box")),
+        ),
+        mutates=True, simulated=True,
+        summary="Add another object (the paper's, by default) beside those there: a "
+        "candidate the operator may choose (truth: objects[1...]).",
     ),
     Endpoint(
         "sim.stand", move_stand, "POST", "sim/stand",

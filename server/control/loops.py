@@ -9,6 +9,7 @@ daemon and the experiment harness.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 import time
 import uuid
@@ -33,6 +34,7 @@ from server.control.grasp import (
     ballistic_plan,
     cycling_at_best,
 )
+from server.control.target import TargetTrack, match, other, pick
 from server.control.vergence import CameraVergence, scan_pattern
 from server.devices.arm.base import ArmBase
 from server.devices.camera.base import CameraBase
@@ -59,6 +61,8 @@ class RigHandles:
     arm: ArmBase
     ptus: dict[str, PanTiltBase]
     cameras: dict[str, CameraBase]
+    target: TargetTrack | None = None
+    """The operator's chosen object, followed in every look (None: the default rule's)."""
 
 
 class GraspError(Exception):
@@ -79,6 +83,8 @@ async def look(
     feats = await asyncio.gather(
         *(loop.run_in_executor(None, extract, f.image, params) for f in frames)
     )
+    if rig.target is not None:
+        feats = [rig.target.follow(s, f) for s, f in zip(SIDES, feats, strict=True)]
     return dict(zip(SIDES, feats, strict=True))
 
 
@@ -139,11 +145,40 @@ class VergenceLoop:
         for (side, move), result in zip(moves.items(), results, strict=True):
             if not isinstance(result, BaseException):
                 self._pending[side] = move
+                self._moved_target(side, move[0])
         for result in results:
             if isinstance(result, BaseException):
                 raise result
         self.steps += 1
         return True
+
+    def _moved_target(self, side: str, moved: tuple[float, float]) -> None:
+        """A chosen object's image moves with the head by about the learnt gains."""
+        if self.rig.target is not None:
+            ctl = self.controllers[side]
+            self.rig.target.head_moved(
+                side, (ctl.pan.gain_px_per_rad * moved[0], ctl.tilt.gain_px_per_rad * moved[1])
+            )
+
+    async def choose(self, side: str, uv: tuple[float, float]) -> dict[str, list[float] | None]:
+        """The operator's choice: the candidate at ``uv`` in ``side``'s image, and its match
+        in the other image, followed from now on (raises NoCandidate)."""
+        track = self.rig.target
+        if track is None:
+            raise RuntimeError("this rig keeps no chosen target")
+        async with self._lock:
+            raw = dataclasses.replace(self.rig, target=None)  # every candidate, unfollowed
+            feats = await look(raw, time.monotonic(), self.params)
+            chosen = pick(feats[side], uv)
+            ctl, ctl_o = self.controllers[side], self.controllers[other(side)]
+            found = match(
+                chosen, feats[side], feats[other(side)], (ctl.centre, ctl_o.centre),
+                ((ctl.pan.gain_px_per_rad, ctl.tilt.gain_px_per_rad),
+                 (ctl_o.pan.gain_px_per_rad, ctl_o.tilt.gain_px_per_rad)),
+            )  # fmt: skip
+            track.choose({side: chosen.o, other(side): found.o})
+            self._pending.clear()  # the next step centres another object: no gain to learn
+        return track.as_dict()
 
     async def settle(self, max_steps: int = 6) -> dict[str, ImageFeatures]:
         """Verge until both heads are centred (or ``max_steps``); returns the last features."""
@@ -182,7 +217,10 @@ class VergenceLoop:
                         f"the object was not found: the {' and '.join(missing)} head scanned "
                         f"{poses} poses",
                     )
+                before = {s: self.rig.ptus[s].angles() for s in moves}
                 await asyncio.gather(*(self.rig.ptus[s].move_to(*m) for s, m in moves.items()))
+                for s, (pan, tilt) in moves.items():
+                    self._moved_target(s, (pan - before[s][0], tilt - before[s][1]))
                 poses += 1
                 feats = await look(self.rig, time.monotonic(), self.params)
         return await self.settle(), poses

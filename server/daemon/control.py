@@ -20,7 +20,7 @@ from collections.abc import Callable
 from typing import Any
 
 from server.control.events import GraspStarted
-from server.control.grasp import GraspParams
+from server.control.grasp import GraspParams, Outcome
 from server.control.loops import (
     ALL_METHODS,
     GraspLoop,
@@ -29,6 +29,7 @@ from server.control.loops import (
     SearchMemory,
     VergenceLoop,
 )
+from server.control.target import TargetTrack
 from server.daemon.config import ControlConfig
 from server.daemon.supervisor import Supervisor
 from server.daemon.watchdog import Watchdog
@@ -66,6 +67,8 @@ class ControlService:
         self._unsubscribe: Callable[[], None] | None = None
         self.search_memory = SearchMemory()
         """Where the gripper was last seen, for the next grasp's search (one per session)."""
+        self.target = TargetTrack()
+        """The operator's chosen object (empty: the default rule's), kept by every loop."""
         self._stand_at: dict[str, Any] | None = None
         self._fault_hold = False
         """Vergence is held while a device is faulted: the supervisor's halt-all must last."""
@@ -104,7 +107,7 @@ class ControlService:
         ptus = {s: sup.device(names.ptu(s), PanTiltBase) for s in names.SIDES}
         cameras = {s: sup.device(names.camera(s), CameraBase) for s in names.SIDES}
         # The cameras beat the watchdog on each look.
-        return RigHandles(arm, ptus, self.watchdog.cameras(cameras))
+        return RigHandles(arm, ptus, self.watchdog.cameras(cameras), self.target)
 
     def _watched(self) -> str | None:
         """The loop that moves devices now, for the watchdog."""
@@ -137,6 +140,18 @@ class ControlService:
 
     def set_vergence(self, on: bool) -> None:
         self.vergence.enabled = on
+
+    async def choose_target(self, side: str, uv: tuple[float, float]) -> dict[str, Any]:
+        """The operator clicked ``uv`` in ``side``'s image: that object is the one to grasp
+        (raises NoCandidate; GraspBusy while a grasp runs)."""
+        if self.running is not None:
+            raise GraspBusy("a grasp is running: choose before it starts")
+        self.supervisor.require_clear()
+        return {"target": await self.vergence.choose(side, uv)}
+
+    def clear_target(self) -> dict[str, Any]:
+        self.target.clear()
+        return {"target": self.target.as_dict()}
 
     # -- grasps ------------------------------------------------------------------------------
 
@@ -208,6 +223,8 @@ class ControlService:
         try:
             with contextlib.suppress(asyncio.CancelledError):
                 await loop.run(record)
+            if record.outcome == Outcome.SUCCEEDED:
+                self.target.clear()  # in the jaws now: the next grasp is chosen afresh
         finally:
             self.supervisor.owners.release(GRASP, movers)
         return record

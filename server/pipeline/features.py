@@ -59,6 +59,8 @@ class ObjectFeatures:
     """O_i: the object's centre of gravity in the image (u, v)."""
     area: float
     blob: Blob
+    width_px: float | None = None
+    """Its extent across the jaws' direction (for the final opening)."""
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,9 @@ class ImageFeatures:
     blobs: list[Blob]
     object_width_px: float | None
     """The object's extent across the jaws' direction (for the final opening)."""
+    candidates: tuple[ObjectFeatures, ...] = ()
+    """Every blob that could be the object (``obj`` is one of them): where several are
+    seen, the operator's choice picks among them (``server.control.target``)."""
 
 
 def _orient(v: np.ndarray, reference: np.ndarray) -> np.ndarray:
@@ -136,17 +141,24 @@ def find_gripper(
     return GripperFeatures(p_img, g_l, g_w, np.array([ux, uy]), lateral, (a, b))
 
 
-def find_object(
+def object_blobs(
     blobs: list[Blob], gripper: GripperFeatures | None, params: FeatureParams
-) -> ObjectFeatures | None:
+) -> list[Blob]:
+    """The blobs that could be the object: big enough, not oblong, not a stripe."""
     taken = {s.label for s in gripper.stripes} if gripper else set()
-    candidates = [
+    return [
         b
         for b in blobs
         if b.label not in taken
         and b.area >= params.object_min_area
         and b.elongation < params.stripe_min_elongation
     ]
+
+
+def find_object(
+    blobs: list[Blob], gripper: GripperFeatures | None, params: FeatureParams
+) -> ObjectFeatures | None:
+    candidates = object_blobs(blobs, gripper, params)
     if not candidates:
         return None
     b = min(candidates, key=lambda c: c.area)
@@ -169,9 +181,12 @@ def features_of(seg: Segmentation, params: FeatureParams) -> ImageFeatures:
     h, w = seg.shape
     whole = [b for b in seg.blobs if _inside(b.bbox, w, h)]
     g = find_gripper(whole, params, seg)
-    o = find_object(whole, g, params)
-    width = None
-    if o is not None:
-        across = g.lateral_dir if g is not None else LEFT
-        width = extent_along(seg, o.blob, across)
-    return ImageFeatures(g, o, seg.blobs, width)
+    across = g.lateral_dir if g is not None else LEFT
+    candidates = tuple(
+        ObjectFeatures(np.array(b.centroid), b.area, b, extent_along(seg, b, across))
+        for b in object_blobs(whole, g, params)
+    )
+    # The object by default: the smallest candidate (distractors are larger).
+    o = min(candidates, key=lambda c: c.area) if candidates else None
+    width = None if o is None else o.width_px
+    return ImageFeatures(g, o, seg.blobs, width, candidates)

@@ -168,6 +168,16 @@ class SimRig:
         self.backend.place(obj)
         return obj
 
+    def add_object(
+        self, x: float, y: float, z: float, shape: str = "cylinder", **kw: Any
+    ) -> SceneObject:
+        """Another object beside those there (``place_object`` replaces the first)."""
+        if shape not in ("cylinder", "box"):
+            raise ValueError("shape must be 'cylinder' or 'box'")
+        obj = SceneObject(position=np.array([x, y, z], float), shape=shape, **kw)
+        self.backend.add(obj)
+        return obj
+
     def add_distractor(self, x: float, y: float, z: float = 0.0, size_mm: float = 40.0) -> None:
         self.backend.add(
             SceneObject(

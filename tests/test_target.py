@@ -1,0 +1,126 @@
+"""The operator's choice among several objects: picked by a click, matched in the other
+image, kept frame to frame, and grasped (checked against the simulator's truth)."""
+
+from __future__ import annotations
+
+import asyncio
+
+import api_support
+import numpy as np
+import pytest
+from api_support import TRANSPORTS, Caller
+from target_support import held, nearest, seen_at, three_objects, verged
+
+from server.control.target import NoCandidate, TargetTrack, match, pick
+from server.pipeline.features import ImageFeatures, ObjectFeatures
+
+api_fixture = api_support.api_fixture
+make_client_fixture = api_support.make_client_fixture
+rig_fixture = api_support.rig_fixture
+
+CENTRE = (384.0, 288.0)
+GAIN = (1500.0, 1500.0)
+
+
+def feats(*uvs: tuple[float, float]) -> ImageFeatures:
+    cands = tuple(ObjectFeatures(np.array(uv, float), 400.0, None, 20.0) for uv in uvs)  # type: ignore[arg-type]
+    return ImageFeatures(None, cands[0] if cands else None, [], None, cands)
+
+
+def test_a_click_picks_the_candidate_under_it_and_nothing_far_from_every_one() -> None:
+    f = feats((100.0, 300.0), (250.0, 300.0))
+    assert pick(f, (245.0, 310.0)).o.tolist() == [250.0, 300.0]
+    with pytest.raises(NoCandidate, match=r"no object within 40 px of \(500, 100\)"):
+        pick(f, (500.0, 100.0))
+    with pytest.raises(NoCandidate, match="no candidate is seen"):
+        pick(feats(), (1.0, 1.0))
+
+
+def test_the_match_follows_the_layout_even_when_each_head_fixates_another_object() -> None:
+    # Left fixates the rightmost of three, right the leftmost: the layouts agree only
+    # shifted (rows sloped differently, as a row along the baseline is seen from each side).
+    left = feats((76.0, 311.0), (235.0, 300.0), (384.0, 290.0))
+    right = feats((385.0, 290.0), (529.0, 305.0), (683.0, 322.0))
+    for k in range(3):
+        chosen = left.candidates[k]
+        found = match(chosen, left, right, (CENTRE, CENTRE), (GAIN, GAIN))
+        assert found is right.candidates[k], k
+    with pytest.raises(NoCandidate):
+        match(left.candidates[0], left, feats(), (CENTRE, CENTRE), (GAIN, GAIN))
+
+
+def test_the_track_follows_its_object_not_the_default_rule() -> None:
+    track = TargetTrack()
+    f = feats((200.0, 300.0), (380.0, 290.0))  # the default rule takes the first
+    assert track.follow("left", f) is f  # nothing chosen: unchanged
+    track.choose({"left": np.array([380.0, 290.0])})
+    assert track.follow("left", f).obj.o.tolist() == [380.0, 290.0]
+    # The head turned by what would move the object 100 px left; the object moved so.
+    track.head_moved("left", (-100.0, 0.0))
+    moved = feats((96.0, 302.0), (283.0, 291.0))
+    assert track.follow("left", moved).obj.o.tolist() == [283.0, 291.0]
+    gone = track.follow("left", feats((100.0, 100.0)))  # not near where expected: not seen
+    assert gone.obj is None and track.as_dict()["left"] == [283.0, 291.0]
+
+
+@pytest.fixture(params=TRANSPORTS)
+async def call(request, api):
+    caller = Caller(api, request.param)
+    yield caller
+    await caller.close()
+
+
+async def grasped(call, rig) -> list[int]:
+    status, started = await call("grasp.start")
+    assert status == call.ok("grasp.start"), started
+    async with asyncio.timeout(60):
+        while True:
+            _, record = await call("grasp.get", {"id": started["id"]})
+            if record["state"] == "done":
+                break
+            await asyncio.sleep(0.05)
+    assert record["outcome"] == "succeeded", record
+    return held(rig[0].rig)
+
+
+@pytest.mark.parametrize("index", [1, 2])
+async def test_the_clicked_object_is_the_one_grasped(call, rig, index: int) -> None:
+    sup, ctl = rig
+    three_objects(sup.rig)
+    await verged(ctl)
+    u, v = seen_at(sup.rig, index, "left")
+    status, body = await call("target.choose", {"camera": "left", "u": u, "v": v})
+    assert status == 200, body
+    # The chosen blob, and its match in the right image, are that object by the truth.
+    assert [nearest(sup.rig, body["target"][s], s) for s in ("left", "right")] == [index] * 2
+    status, body = await call("target.get")
+    assert status == 200 and body["target"]["left"] is not None
+    assert await grasped(call, rig) == [index]
+    status, body = await call("target.get")  # grasped: the choice is spent
+    assert body["target"] == {"left": None, "right": None}
+
+
+async def test_a_click_beside_every_object_is_refused_and_changes_nothing(call, rig) -> None:
+    sup, ctl = rig
+    three_objects(sup.rig)
+    await verged(ctl)
+    status, body = await call("target.choose", {"camera": "right", "u": 700.0, "v": 40.0})
+    assert status == 404 and body["error"]["code"] == "no_object_here", body
+    assert "right image: no object within 40 px" in body["error"]["message"]
+    assert not ctl.target.active
+    for bad in ({"camera": "middle", "u": 1.0, "v": 1.0}, {"camera": "left", "u": 900.0, "v": 1.0},
+                {"camera": "left", "u": 10.0}):  # fmt: skip
+        status, body = await call("target.choose", bad)
+        assert status == 422, (bad, body)
+    status, body = await call("target.choose", {"camera": "left", "u": 1.0, "v": 1.0}, auth=False)
+    assert status == 401
+    assert not ctl.target.active
+
+
+async def test_no_choice_while_a_grasp_runs(call, rig) -> None:
+    sup, ctl = rig
+    u, v = seen_at(sup.rig, 0, "left")
+    status, _ = await call("grasp.start")
+    status, body = await call("target.choose", {"camera": "left", "u": u, "v": v})
+    assert status == 409 and body["error"]["code"] == "grasp_running", body
+    await ctl.wait()
