@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 
 import api_support
+import cv2
 import numpy as np
 import pytest
 from api_support import TRANSPORTS, Caller
@@ -124,3 +125,33 @@ async def test_no_choice_while_a_grasp_runs(call, rig) -> None:
     status, body = await call("target.choose", {"camera": "left", "u": u, "v": v})
     assert status == 409 and body["error"]["code"] == "grasp_running", body
     await ctl.wait()
+
+
+def magenta_near(jpeg: bytes, uv: list[float], radius: float = 45.0) -> int:
+    """Pixels of the overlay's chosen-object colour within ``radius`` of ``uv``."""
+    img = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR).astype(int)
+    b, g, r = img[..., 0], img[..., 1], img[..., 2]
+    mask = (b > 180) & (r > 180) & (g < 130)
+    vv, uu = np.nonzero(mask)
+    return int(np.sum(np.hypot(uu - uv[0], vv - uv[1]) < radius))
+
+
+async def test_the_chosen_object_is_ringed_in_both_views(api, rig) -> None:
+    sup, ctl = rig
+    three_objects(sup.rig)
+    await verged(ctl)
+    caller = Caller(api, "rest")
+    u, v = seen_at(sup.rig, 2, "left")
+    status, body = await caller("target.choose", {"camera": "left", "u": u, "v": v})
+    assert status == 200, body
+    ctl.vergence.enabled = False  # the views hold still while they are looked at
+    for side in ("left", "right"):
+        resp = await api.get(f"/api/v1/cameras/{side}/snapshot?overlay=1")
+        assert resp.status == 200
+        jpeg = await resp.read()
+        uv = ctl.target.as_dict()[side]
+        assert uv is not None and magenta_near(jpeg, uv) > 50, side
+        for other in (0, 1):  # the others are not ringed
+            assert magenta_near(jpeg, seen_at(sup.rig, other, side), 30.0) == 0, (side, other)
+        plain = await (await api.get(f"/api/v1/cameras/{side}/snapshot")).read()
+        assert magenta_near(plain, uv) == 0

@@ -89,7 +89,9 @@ def make_app(
         ),
         registry=reg,
         telemetry=telemetry,
-        streams=CameraStreams(supervisor, settings.stream_fps, settings.jpeg_quality),
+        streams=CameraStreams(
+            supervisor, settings.stream_fps, settings.jpeg_quality, control.target
+        ),
     )
 
     middlewares = [errors_middleware, dashboard()]  # dashboard: web/ at / and /static/

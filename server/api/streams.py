@@ -11,7 +11,7 @@ import asyncio
 import contextlib
 import logging
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -20,8 +20,9 @@ from aiohttp import web
 
 from server.api.context import API_STATE
 from server.api.errors import ApiError, unauthorized
-from server.api.overlay import overlay
+from server.api.overlay import Chosen, overlay
 from server.api.registry import Param
+from server.control.target import TargetTrack
 from server.daemon.supervisor import Supervisor
 from server.devices import names
 from server.devices.camera.base import CameraBase
@@ -50,8 +51,10 @@ class Encoded:
     wall_time: float
 
 
-def encode(image: np.ndarray, with_overlay: bool, quality: int) -> bytes:
-    return encode_jpeg(overlay(image) if with_overlay else image, quality)
+def encode(
+    image: np.ndarray, with_overlay: bool, quality: int, chosen: Chosen | None = None
+) -> bytes:
+    return encode_jpeg(overlay(image, chosen=chosen) if with_overlay else image, quality)
 
 
 class Encoder:
@@ -62,9 +65,12 @@ class Encoder:
         executor: ThreadPoolExecutor,
         fps: float,
         quality: int,
+        chosen: Callable[[], Chosen | None] | None = None,
     ) -> None:
         self.camera = camera
         self.with_overlay = with_overlay
+        self._chosen = chosen
+        """Where the operator's chosen object is followed in this image, for the overlay."""
         self._executor = executor
         self._period = 1.0 / fps
         self._quality = quality
@@ -127,8 +133,9 @@ class Encoder:
             frame = await self._frame_after(last)
             started = loop.time()
             try:
+                chosen = self._chosen() if self._chosen is not None else None
                 jpeg = await loop.run_in_executor(
-                    self._executor, encode, frame.image, self.with_overlay, self._quality
+                    self._executor, encode, frame.image, self.with_overlay, self._quality, chosen
                 )
             except Exception:
                 log.exception("event=encode_failed camera=%s", self.camera.name)
@@ -144,8 +151,11 @@ class Encoder:
 
 
 class CameraStreams:
-    def __init__(self, supervisor: Supervisor, fps: float, quality: int) -> None:
+    def __init__(
+        self, supervisor: Supervisor, fps: float, quality: int, target: TargetTrack | None = None
+    ) -> None:
         self._supervisor = supervisor
+        self._target = target
         self._fps = fps
         self._quality = quality
         # Threads of their own: encoding must not queue the control loops' feature
@@ -160,9 +170,17 @@ class CameraStreams:
         key = (side, with_overlay)
         enc = self.encoders.get(key)
         if enc is None or enc.camera is not camera:
-            enc = Encoder(camera, with_overlay, self._executor, self._fps, self._quality)
+            enc = Encoder(
+                camera, with_overlay, self._executor, self._fps, self._quality, self._chosen(side)
+            )
             self.encoders[key] = enc
         return enc
+
+    def _chosen(self, side: str) -> Callable[[], Chosen | None] | None:
+        target = self._target
+        if target is None:
+            return None
+        return lambda: target.as_dict()[side]
 
     async def close(self) -> None:
         await asyncio.gather(*(e.close() for e in self.encoders.values()))

@@ -526,10 +526,24 @@ function startStreams() {
   startStream("right");
 }
 
+// A click on a camera view chooses the object under it: the image pixel under the pointer
+// (the frame is drawn whole, letterboxed by object-fit: contain).
+function chooseTarget(side, event) {
+  const img = event.currentTarget;
+  if (!img.naturalWidth) return;
+  const box = img.getBoundingClientRect();
+  const scale = Math.min(box.width / img.naturalWidth, box.height / img.naturalHeight);
+  const u = (event.clientX - box.left - (box.width - img.naturalWidth * scale) / 2) / scale;
+  const v = (event.clientY - box.top - (box.height - img.naturalHeight * scale) / 2) / scale;
+  act(`Target chosen in the ${side} view at (${u.toFixed(0)}, ${v.toFixed(0)})`,
+    () => api.post("target", { camera: side, u, v }));
+}
+
 function watchCameras() {
   for (const side of ["left", "right"]) {
     const img = $(`#cam-${side}`);
     const fig = $(`.cam[data-side="${side}"]`);
+    img.addEventListener("click", (e) => chooseTarget(side, e));
     img.addEventListener("error", () => {
       fig.classList.remove("live");
       $(`#cam-${side}-msg`).textContent = "stream lost: reconnecting…";
