@@ -1,13 +1,16 @@
 """Time to lift: from a grasp request to the object lifted, at real speed, phase by phase.
 
-Each grasp runs on a freshly brought-up embedded rig (the default rig, device time scale
-1). The moment of the lift is the simulator's truth (the object held and risen), not the
-controller's word; the phases are the grasp's own ``grasp_phase`` events, with the
-grasping phase split at the instant the truth says the jaws hold the object (ballistic:
-over, down, close; lift: up). Beside it stands the motions' physical limit: the time during
-which at least one device was moving, the union of every commanded move's profile at the
-speeds the daemon runs the devices at (the arm at its ``SP`` level, the heads at their set
-speed) — what the grasp would take if looking, computing and waiting cost nothing.
+Each session is a freshly brought-up embedded rig (the default rig, device time scale 1)
+and two grasps on it: a cold one (the first) and a warm one (the next, after the scene is
+put back, with the search memory of the first). The moment of the lift is the simulator's
+truth (the object held and risen), not the controller's word; the phases are the grasp's
+own ``grasp_phase`` events, the grasping phase split at the instant the truth says the jaws
+hold the object (ballistic: over, down, close; lift: up). ``vergence`` is the grasp's start:
+the heads' settle, beside the arm's move to where the gripper was last seen. Beside it
+stands the motions' physical limit: the time during which at least one device was moving,
+the union of every commanded move's profile at the speeds the daemon runs the devices at
+(the arm at its ``SP`` level, the heads at their set speed): what the grasp would take if
+looking, computing and waiting cost nothing.
 """
 
 from __future__ import annotations
@@ -61,11 +64,16 @@ def _record_moves(rig: Any, into: list[tuple[float, float]]) -> None:
     backend.move = recording
 
 
-async def _one(seed: int, timeout_s: float) -> dict[str, Any]:
+async def _session(seed: int, timeout_s: float) -> list[dict[str, Any]]:
+    """A fresh default rig and two grasps on it: the first cold (nothing seen yet), the
+    second warm (after the object is put back where it was and the arm sent home: the
+    search memory knows where the gripper was seen)."""
     from server.composition import rig_factory
     from server.daemon.config import DaemonConfig
     from server.daemon.control import ControlService
     from server.daemon.supervisor import Supervisor
+    from server.devices import names
+    from server.devices.arm.base import ArmBase
 
     cfg = DaemonConfig()
     cfg.rig.seed = seed
@@ -73,8 +81,37 @@ async def _one(seed: int, timeout_s: float) -> dict[str, Any]:
     sup = Supervisor(cfg, build=rig_factory())
     ctl = ControlService(sup)
     ctl.install()
-    marks: list[tuple[str, float]] = []
     moves: list[tuple[float, float]] = []
+    t0 = time.monotonic()
+    out = []
+    try:
+        await sup.start()
+        while not sup.snapshot()["ready"]:
+            if time.monotonic() - t0 > timeout_s:
+                raise TimeoutError(f"rig not ready: {sup.snapshot()['devices']}")
+            await asyncio.sleep(0.02)
+        _record_moves(sup.rig, moves)
+        arm = sup.device(names.ARM, ArmBase)
+        home = [float(v or 0.0) for v in (arm.pose()[k] for k in ("x_mm", "y_mm", "z_mm"))]
+        base = sup.rig.truth().target.base_mm
+        for k in range(2):
+            if k:  # put the scene back as it was: an operator's next grasp
+                await arm.open_jaw()
+                await arm.move_to(*home)
+                sup.rig.place_object(*base)
+            await asyncio.sleep(0.5)  # the heads verge, as they do before an operator clicks
+            r = await _timed(sup, ctl, cfg.control.grasp_method, moves, timeout_s)
+            out.append({"seed": seed, "session_grasp": k + 1, **r})
+    finally:
+        await ctl.close()
+        await sup.close()
+    return out
+
+
+async def _timed(
+    sup: Any, ctl: Any, method: str, moves: list[tuple[float, float]], timeout_s: float
+) -> dict[str, Any]:
+    marks: list[tuple[str, float]] = []
     held_at: float | None = None
     lifted_at: float | None = None
 
@@ -93,28 +130,16 @@ async def _one(seed: int, timeout_s: float) -> dict[str, Any]:
                     lifted_at = now
             await asyncio.sleep(0.01)
 
-    t0 = time.monotonic()
-    watcher: asyncio.Task[None] | None = None
+    unsubscribe = ctl.subscribe(on_event)
+    watcher = asyncio.create_task(watch_truth(sup.rig.truth().target.centroid_mm[2]))
     try:
-        await sup.start()
-        while not sup.snapshot()["ready"]:
-            if time.monotonic() - t0 > timeout_s:
-                raise TimeoutError(f"rig not ready: {sup.snapshot()['devices']}")
-            await asyncio.sleep(0.02)
-        await asyncio.sleep(0.3)  # let the heads' first vergence moves end, as an operator would
-        ctl.subscribe(on_event)
-        _record_moves(sup.rig, moves)
-        rest = sup.rig.truth().target
-        watcher = asyncio.create_task(watch_truth(rest.centroid_mm[2]))
         start = time.monotonic()
-        record = ctl.start_grasp(cfg.control.grasp_method)
+        record = ctl.start_grasp(method)
         await asyncio.wait_for(ctl.wait(record.id), timeout_s)
         end = time.monotonic()
     finally:
-        if watcher is not None:
-            watcher.cancel()
-        await ctl.close()
-        await sup.close()
+        watcher.cancel()
+        unsubscribe()
     stop = lifted_at if lifted_at is not None else end
     phases = dict.fromkeys(PHASES, 0.0)
     bounds = [("vergence", start), *marks, ("done", end)]
@@ -129,7 +154,6 @@ async def _one(seed: int, timeout_s: float) -> dict[str, Any]:
         elif name in phases:
             phases[name] += b - a
     return {
-        "seed": seed,
         "outcome": str(record.outcome),
         "reason": record.reason,
         "lifted": lifted_at is not None,
@@ -142,49 +166,58 @@ async def _one(seed: int, timeout_s: float) -> dict[str, Any]:
 
 
 def time_to_lift(n: int, seed: int = 0) -> dict[str, Any]:
-    """``n`` grasps at real speed (seeds ``seed``...), each on a fresh default rig."""
+    """``n`` sessions at real speed (seeds ``seed``...), each a fresh default rig with a cold
+    and a warm grasp; the figures of each kind apart."""
     graspd = logging.getLogger("graspd")
     level = graspd.level
     graspd.setLevel(max(level, logging.WARNING))
     try:
-        runs = [asyncio.run(_one(seed + k, 120.0)) for k in range(n)]
+        runs = [g for k in range(n) for g in asyncio.run(_session(seed + k, 120.0))]
     finally:
         graspd.setLevel(level)
+    out: dict[str, Any] = {"sessions": n, "target_s": TARGET_S, "grasps": runs}
+    for kind, k in (("cold", 1), ("warm", 2)):
+        out[kind] = _figures([r for r in runs if r["session_grasp"] == k])
+    return out
+
+
+def _figures(runs: list[dict[str, Any]]) -> dict[str, Any]:
     lifted = [r for r in runs if r["lifted"]]
-    out: dict[str, Any] = {
-        "grasps": runs,
-        "lifted": len(lifted),
-        "target_s": TARGET_S,
+    out: dict[str, Any] = {"grasps": len(runs), "lifted": len(lifted)}
+    if not lifted:
+        return out
+    to_lift = [r["to_lift_s"] for r in lifted]
+    out["to_lift"] = summary(to_lift, "s")
+    out["motion"] = summary([r["motion_s"] for r in lifted], "s")
+    out["phase_median_s"] = {p: float(np.median([r["phases_s"][p] for r in lifted]))
+                             for p in PHASES}  # fmt: skip
+    total = sum(sum(r["phases_s"].values()) for r in lifted)
+    out["phase_share"] = {
+        p: sum(r["phases_s"][p] for r in lifted) / total if total else 0.0 for p in PHASES
     }
-    if lifted:
-        to_lift = [r["to_lift_s"] for r in lifted]
-        median = float(np.median(to_lift))
-        out["to_lift"] = summary(to_lift, "s")
-        out["motion"] = summary([r["motion_s"] for r in lifted], "s")
-        out["phase_median_s"] = {p: float(np.median([r["phases_s"][p] for r in lifted]))
-                                 for p in PHASES}  # fmt: skip
-        total = sum(sum(r["phases_s"].values()) for r in lifted)
-        out["phase_share"] = {
-            p: sum(r["phases_s"][p] for r in lifted) / total if total else 0.0 for p in PHASES
-        }
-        out["met"] = median <= TARGET_S
+    out["met"] = float(np.median(to_lift)) <= TARGET_S
     return out
 
 
 def lines(r: dict[str, Any]) -> list[str]:
     """The report's lines for ``time_to_lift``'s result."""
-    out = ["Time to lift at real speed (default rig, a fresh rig per grasp; truth says lifted)"]
-    if "to_lift" not in r:
-        out.append(f"  no grasp of {len(r['grasps'])} lifted the object")
-        return out
-    t, m = r["to_lift"], r["motion"]
-    out.append(
-        f"  {r['lifted']}/{len(r['grasps'])} lifted; request to lift: median {t['median_s']:.2f} s"
-        f" (p90 {t['p90_s']:.2f}, target <= {r['target_s']:.0f} s: "
-        f"{'met' if r['met'] else 'not met'}); motions' limit: median {m['median_s']:.2f} s"
-    )
-    share = "  ".join(
-        f"{p} {r['phase_median_s'][p]:.2f} s ({100 * r['phase_share'][p]:.0f} %)" for p in PHASES
-    )
-    out.append(f"  phases (median, share of the total): {share}")
+    out = [
+        f"Time to lift at real speed: {r['sessions']} fresh default rigs, a cold grasp (the "
+        "first) and a warm one (the next, search memory on) each; lifted by the truth"
+    ]
+    for kind in ("cold", "warm"):
+        f = r[kind]
+        if "to_lift" not in f:
+            out.append(f"  {kind}: no grasp of {f['grasps']} lifted the object")
+            continue
+        t, m = f["to_lift"], f["motion"]
+        out.append(
+            f"  {kind}: {f['lifted']}/{f['grasps']} lifted; request to lift median "
+            f"{t['median_s']:.2f} s (p90 {t['p90_s']:.2f}; target <= {r['target_s']:.0f} s "
+            f"{'met' if f['met'] else 'not met'}); motions' limit median {m['median_s']:.2f} s"
+        )
+        out.append("    " + "  ".join(
+            f"{p} {f['phase_median_s'][p]:.2f} s ({100 * f['phase_share'][p]:.0f} %)"
+            for p in PHASES
+        ))  # fmt: skip
     return out

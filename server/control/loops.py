@@ -9,6 +9,7 @@ daemon and the experiment harness.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import logging
 import time
@@ -34,6 +35,7 @@ from server.control.grasp import (
     ballistic_plan,
     cycling_at_best,
 )
+from server.control.search import between, steer, sweeps
 from server.control.target import TargetTrack, match, other, pick
 from server.control.vergence import CameraVergence, scan_pattern
 from server.devices.arm.base import ArmBase
@@ -427,18 +429,83 @@ class GraspLoop:
         return await look(self.rig, time.monotonic(), self.features)
 
     async def _search(self, feats: dict[str, ImageFeatures]) -> dict[str, ImageFeatures]:
-        """Move the gripper systematically until both cameras see it (the paper's section 6)."""
+        """Move the gripper until both cameras see it (the paper's section 6): steered by a
+        view that shows it, else along the arm's search arcs, watched while they turn."""
         if self._seen(feats):
             return feats
-        last = self.memory.last_seen_mm
-        if last is not None:  # it was seen there, and is not now: the view has changed
+        if self.memory.last_seen_mm is not None:  # seen there, and not now: the view changed
             self.memory.forget()
-        for xyz in self.rig.arm.search_poses():
-            await self._move_to(np.array(xyz))
-            feats = await look(self.rig, time.monotonic(), self.features)
+        feats = await self._steer(feats)
+        if self._seen(feats):
+            return feats
+        here = self._arm_xyz()
+        for arc in sweeps(self.rig.arm.search_poses()):
+            for xyz in arc:
+                feats = await self._watched_move(here, np.array(xyz))
+                here = self._arm_xyz()
+                if self._seen(feats):
+                    return feats
+        raise GraspError(Outcome.LOST_TARGET, "the gripper was not found in both images")
+
+    async def _watched_move(self, start: np.ndarray, end: np.ndarray) -> dict[str, ImageFeatures]:
+        """Move from ``start`` to ``end`` looking at every frame on the way; a sighting on
+        the way is gone back to (where the time says the arm was), then steered from."""
+        t0 = time.monotonic()
+        move = asyncio.ensure_future(self._move_to(end))
+        sighting: tuple[float, int] | None = None
+        try:
+            while not move.done():
+                t = time.monotonic()
+                seen = await look(self.rig, t, self.features)
+                n = sum(seen[s].gripper is not None for s in SIDES)
+                if n and (sighting is None or n > sighting[1]):
+                    sighting = (t, n)
+            await move
+        except GraspError:  # a pose out of reach: the sweep goes on from where the arm is
+            return await look(self.rig, time.monotonic(), self.features)
+        finally:
+            if not move.done():
+                move.cancel()
+        t1 = time.monotonic()
+        feats = await look(self.rig, t1, self.features)
+        log.debug("event=search_move to=%s took_s=%.2f sighting=%s seen=%s", np.round(end),
+                  t1 - t0, sighting and (round(sighting[0] - t0, 2), sighting[1]),
+                  self._seen(feats))  # fmt: skip
+        if self._seen(feats) or sighting is None:
+            return feats
+        with contextlib.suppress(GraspError):
+            await self._move_to(between(start, end, (sighting[0] - t0) / max(t1 - t0, 1e-3)))
+        return await self._steer(await look(self.rig, time.monotonic(), self.features))
+
+    async def _steer(
+        self, feats: dict[str, ImageFeatures], tries: int = 2
+    ) -> dict[str, ImageFeatures]:
+        """Steer a gripper seen in one image toward the object by that image alone; one
+        that hides the object where it is seen backs off along its axis."""
+        p = self.params
+        for _ in range(tries):
             if self._seen(feats):
                 return feats
-        raise GraspError(Outcome.LOST_TARGET, "the gripper was not found in both images")
+            yaw = self.rig.arm.gripper_yaw_rad()
+            if yaw is None:
+                return feats
+            views = [(f.gripper, f.obj) for f in feats.values() if f.gripper is not None]
+            g_w = (self.rig.arm.jaw_mm or p.jaw_open_mm) + self.estimator.stripe_width_mm
+            moves = [steer(g, o.o, yaw, p.stripe_length_mm, g_w, p.d_x_mm)
+                     for g, o in views if o is not None]  # fmt: skip
+            if moves:
+                move = np.mean(moves, axis=0)
+            elif views:
+                move = -p.d_x_mm * np.array([np.cos(yaw), np.sin(yaw), 0.0])
+            else:
+                return feats
+            log.debug("event=search_steer move=%s views=%d", np.round(move), len(views))
+            try:
+                await self._move_by(move)
+            except GraspError:
+                return feats
+            feats = await look(self.rig, time.monotonic(), self.features)
+        return feats
 
     async def _run(self, record: GraspRecord) -> None:
         p = self.params
