@@ -1,5 +1,5 @@
-"""The gripper search's plain parts: sweeps from the arm's poses, poses between two ends of
-a sweep, and the steer from one image (tests/test_grasp_daemon.py runs the search itself)."""
+"""The gripper search's plain parts: the pose between two of a move's ends, and the steer
+from one image (tests/test_grasp_daemon.py runs the search itself)."""
 
 from __future__ import annotations
 
@@ -8,24 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from server.control.search import between, steer, sweeps
+from server.control.search import between, steer
 from server.pipeline.features import GripperFeatures
 
-C, S = 230 * math.cos(0.2), 230 * math.sin(0.2)
-POSES = [(230.0, 0.0, 110.0), (230.0, 0.0, 70.0), (C, S, 110.0), (C, -S, 110.0), (270.0, 0, 110.0)]
 
-
-def test_sweeps_are_arcs_of_one_radius_and_height_in_heading_order_alternating() -> None:
-    arcs = sweeps(POSES)
-    assert [len(a) for a in arcs] == [3, 1, 1]
-    first = arcs[0]
-    assert [round(math.atan2(p[1], p[0]), 3) for p in first] == [-0.2, 0.0, 0.2]
-    assert arcs[1] == [(230.0, 0.0, 70.0)] and arcs[2] == [(270.0, 0.0, 110.0)]
-    two = sweeps([*POSES, (230 * math.cos(0.3), 230 * math.sin(0.3), 70.0)])
-    assert [round(math.atan2(p[1], p[0]), 3) for p in two[1]] == [0.3, 0.0]  # reversed
-
-
-def test_between_follows_the_arc_the_waist_turns() -> None:
+def test_between_turns_the_waist_at_a_steady_rate() -> None:
     a, b = (300.0, 0.0, 100.0), (0.0, 300.0, 60.0)
     mid = between(a, b, 0.5)
     assert np.hypot(mid[0], mid[1]) == pytest.approx(300.0)

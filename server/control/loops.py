@@ -35,7 +35,7 @@ from server.control.grasp import (
     ballistic_plan,
     cycling_at_best,
 )
-from server.control.search import between, steer, sweeps
+from server.control.search import between, steer
 from server.control.target import TargetTrack, match, other, pick
 from server.control.vergence import CameraVergence, scan_pattern
 from server.devices.arm.base import ArmBase
@@ -430,7 +430,7 @@ class GraspLoop:
 
     async def _search(self, feats: dict[str, ImageFeatures]) -> dict[str, ImageFeatures]:
         """Move the gripper until both cameras see it (the paper's section 6): steered by a
-        view that shows it, else along the arm's search arcs, watched while they turn."""
+        view that shows it, else through the arm's search poses, watched on the way."""
         if self._seen(feats):
             return feats
         if self.memory.last_seen_mm is not None:  # seen there, and not now: the view changed
@@ -439,12 +439,11 @@ class GraspLoop:
         if self._seen(feats):
             return feats
         here = self._arm_xyz()
-        for arc in sweeps(self.rig.arm.search_poses()):
-            for xyz in arc:
-                feats = await self._watched_move(here, np.array(xyz))
-                here = self._arm_xyz()
-                if self._seen(feats):
-                    return feats
+        for xyz in self.rig.arm.search_poses():
+            feats = await self._watched_move(here, np.array(xyz))
+            here = self._arm_xyz()
+            if self._seen(feats):
+                return feats
         raise GraspError(Outcome.LOST_TARGET, "the gripper was not found in both images")
 
     async def _watched_move(self, start: np.ndarray, end: np.ndarray) -> dict[str, ImageFeatures]:

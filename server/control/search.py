@@ -1,10 +1,10 @@
 """Bringing the gripper into both views (the paper's section 6), as plain functions.
 
-The arm's search poses become sweeps: the poses of one radius and height, in heading order,
-are one arc that only the waist turns along, and the cameras are watched while it turns
-(a pose between stops is seen too). A gripper seen in one image is steered by that image
-alone: its stripes are the image of its own axes, at a scale the stripes' known size gives
-(G_l along them, G_w across), so the image offset P -> O is a move in the gripper's frame.
+The cameras are watched while the arm moves between its search poses: a sighting on the
+way is gone back to, at the pose the time of the frame says the arm was at. A gripper
+seen in one image is steered by that image alone: its stripes are the image of its own
+axes, at a scale the stripes' known size gives (G_l along them, G_w across), so the image
+offset P -> O is a move in the gripper's frame.
 """
 
 from __future__ import annotations
@@ -16,34 +16,16 @@ import numpy as np
 
 from server.pipeline.features import GripperFeatures
 
-Pose = tuple[float, float, float]
-
 
 def _polar(p: Sequence[float] | np.ndarray) -> tuple[float, float, float]:
     return math.hypot(p[0], p[1]), math.atan2(p[1], p[0]), float(p[2])
 
 
-def sweeps(poses: Sequence[Pose]) -> list[list[Pose]]:
-    """The poses grouped into arcs (same radius and height, within 1 mm), in the order the
-    list first names each arc, each in heading order (the waist alone turns from one pose
-    to the next), alternate arcs reversed so that the next starts near where the last
-    ended. Every pose stays a stop: frames on the way may be too few to cover it."""
-    arcs: dict[tuple[int, int], list[Pose]] = {}
-    for p in poses:
-        r, _, z = _polar(p)
-        arcs.setdefault((round(r), round(z)), []).append(p)
-    out = []
-    for k, arc in enumerate(arcs.values()):
-        arc = sorted(arc, key=lambda p: _polar(p)[1])
-        out.append(arc[::-1] if k % 2 else arc)
-    return out
-
-
 def between(
     a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray, f: float
 ) -> np.ndarray:
-    """The pose a fraction ``f`` of the way from ``a`` to ``b`` along the arc the waist turns
-    (radius, heading and height interpolated)."""
+    """The pose a fraction ``f`` of the way from ``a`` to ``b``, radius, heading and height
+    interpolated (a joint-interpolated move turns the waist at a steady rate)."""
     ra, ha, za = _polar(a)
     rb, hb, zb = _polar(b)
     f = min(max(f, 0.0), 1.0)
