@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import re
 import time
 
 import pytest
@@ -68,9 +69,18 @@ async def test_lost_target_when_the_object_is_gone(daemon) -> None:
     sup, ctl = daemon
     assert sup.rig is not None
     sup.rig.place_object(2000.0, 0.0, 40.0)  # far outside both views
+    phases: list[str] = []
+    unsubscribe = ctl.subscribe(
+        lambda kind, data: phases.append(data["phase"]) if kind == "grasp_phase" else None
+    )
     record = ctl.start_grasp()
     await asyncio.wait_for(ctl.wait(record.id), 60)
+    unsubscribe()
     assert record.outcome == Outcome.LOST_TARGET
+    # The heads looked for it first, and the outcome says how far they looked.
+    assert phases[0] == "acquiring" and "searching" not in phases
+    assert re.fullmatch(r"the object was not found: the (left and right|left|right) head "
+                        r"scanned \d+ poses", record.reason or ""), record.reason  # fmt: skip
 
 
 async def test_the_gripper_is_searched_for_when_out_of_view(daemon) -> None:
@@ -124,14 +134,18 @@ async def test_the_next_grasp_starts_its_search_where_the_gripper_was_last_seen(
     assert ctl.search_memory.last_seen_mm is None
 
 
-@pytest.mark.parametrize("where", [(250.0, -100.0), (330.0, -80.0), (280.0, 90.0)])
-async def test_an_object_outside_the_views_is_found_and_grasped(daemon, where) -> None:
+@pytest.mark.parametrize(
+    ("where", "missing"),
+    [((250.0, -100.0), 2), ((330.0, -80.0), 1), ((280.0, 90.0), 2)],
+)
+async def test_an_object_outside_the_views_is_found_and_grasped(daemon, where, missing) -> None:
     sup, ctl = daemon
     assert sup.rig is not None
     ctl.vergence.enabled = False  # the heads stay where they looked
     sup.rig.place_object(*where, 40.0)
     feats = {side: extract(sup.rig.render(side)[0]) for side in ("left", "right")}
-    assert any(f.obj is None for f in feats.values())  # not in both views at the start
+    # Outside both views at the start (or, the middle case, outside one).
+    assert sum(f.obj is None for f in feats.values()) == missing
     phases: list[str] = []
     unsubscribe = ctl.subscribe(
         lambda kind, data: phases.append(data["phase"]) if kind == "grasp_phase" else None
