@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 import pytest
 from api_support import TRANSPORTS, Caller
+from conftest import until
 from target_support import held, nearest, seen_at, three_objects, verged
 
 from server.control.target import NoCandidate, TargetTrack, match, pick
@@ -155,3 +156,25 @@ async def test_the_chosen_object_is_ringed_in_both_views(api, rig) -> None:
             assert magenta_near(jpeg, seen_at(sup.rig, other, side), 30.0) == 0, (side, other)
         plain = await (await api.get(f"/api/v1/cameras/{side}/snapshot")).read()
         assert magenta_near(plain, uv) == 0
+
+
+async def test_the_3d_view_marks_the_chosen_object(rig) -> None:
+    from server.viz import VizService
+
+    sup, ctl = rig
+    three_objects(sup.rig)
+    await verged(ctl)
+    viz = VizService(sup, ctl, "127.0.0.1", 0)
+    await viz.start()
+    try:
+        await until(lambda: "/truth/object" in viz.nodes, 10, "the truth layer")
+        assert "/truth/chosen" not in viz.nodes  # nothing chosen yet
+        await ctl.choose_target("left", seen_at(sup.rig, 1, "left"))
+        await until(lambda: "/truth/chosen" in viz.nodes, 10, "the chosen object marked")
+        where = np.array(viz.nodes["/truth/chosen"].position_m)  # type: ignore[attr-defined]
+        true = np.array(sup.rig.truth().objects[1].centroid_mm) / 1000
+        assert np.allclose(where, true, atol=0.002)
+        ctl.clear_target()
+        await until(lambda: "/truth/chosen" not in viz.nodes, 10, "the mark gone")
+    finally:
+        await viz.close()

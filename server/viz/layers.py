@@ -49,6 +49,8 @@ REF_COLOR: Rgb = (255, 230, 0)
 TRUE_P_COLOR: Rgb = (90, 220, 120)
 TRUE_O_COLOR: Rgb = (120, 230, 255)
 STAND_COLOR: Rgb = (150, 150, 160)
+CHOSEN_COLOR: Rgb = (255, 60, 255)
+"""The operator's chosen object, as the camera overlay rings it."""
 
 
 def _yaw(yaw_rad: float) -> tuple[float, float, float, float]:
@@ -119,6 +121,8 @@ def truth_layer(truth: TruthView) -> dict[str, Node]:
         nodes[f"{TRUTH}/object"] = Sphere(
             metres(truth.object_mm), 0.0075, TRUE_O_COLOR, TRUTH_OPACITY
         )
+    if truth.chosen_mm is not None:
+        nodes[f"{TRUTH}/chosen"] = Sphere(metres(truth.chosen_mm), 0.016, CHOSEN_COLOR, 0.3)
     nodes.update(_stand(truth))
     for side, cam in (("left", truth.left), ("right", truth.right)):
         nodes.update(_camera(side, cam, p, truth.object_mm))

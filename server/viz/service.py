@@ -47,6 +47,7 @@ from server.viz.views import (
     TruthSample,
     TruthView,
     arm_view,
+    seen_object,
     truth_sample,
     truth_view,
 )
@@ -261,7 +262,9 @@ class VizService:
         rig = self.supervisor.rig
         if rig is None or not self.show_truth:
             return None
-        return truth_view(rig.truth(), self._image_size(), tuple(self._truth_path))
+        truth = rig.truth()
+        chosen = seen_object(truth, "left", self.control.target.as_dict()["left"])
+        return truth_view(truth, self._image_size(), tuple(self._truth_path), chosen)
 
     def _image_size(self) -> tuple[int, int]:
         cam = self.supervisor.find(names.camera("left"), CameraBase)

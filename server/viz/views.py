@@ -145,6 +145,8 @@ class TruthView:
     """The baseline's misalignment with R's y axis."""
     path: tuple[TruthSample, ...] = ()
     """The truth at each repetition of the current (or last) grasp."""
+    chosen_mm: Vec3 | None = None
+    """The true centroid of the object the operator's choice follows (None: no choice)."""
 
 
 def camera_truth(cam: sim_truth.CameraTruth, image_size: tuple[int, int]) -> CameraTruth:
@@ -166,10 +168,32 @@ def truth_sample(truth: sim_truth.Truth) -> TruthSample:
     return TruthSample(vec3(truth.gripper.position_mm), None if obj is None else obj.centroid_mm)
 
 
+def seen_object(truth: sim_truth.Truth, side: str, uv: list[float] | None) -> Vec3 | None:
+    """The true centroid of the object seen nearest ``uv`` in ``side``'s image (the true
+    camera, pinhole and k1), if any is within 60 px: what a choice followed there is."""
+    if uv is None or not truth.objects:
+        return None
+    cam = truth.cameras[side]
+    k, rot, c = cam.intrinsics, cam.rotation, cam.centre_mm
+    best: tuple[float, Vec3] | None = None
+    for obj in truth.objects:
+        d = [obj.centroid_mm[i] - c[i] for i in range(3)]
+        x, y, z = (sum(d[i] * rot[i][j] for i in range(3)) for j in range(3))
+        if z <= 0:
+            continue
+        xn, yn = x / z, y / z
+        f = 1.0 + k.k1 * (xn * xn + yn * yn)
+        gap = math.hypot(k.fx * xn * f + k.cx - uv[0], k.fy * yn * f + k.cy - uv[1])
+        if gap < 60.0 and (best is None or gap < best[0]):
+            best = (gap, obj.centroid_mm)
+    return None if best is None else best[1]
+
+
 def truth_view(
     truth: sim_truth.Truth,
     image_size: tuple[int, int],
     path: tuple[TruthSample, ...] = (),
+    chosen_mm: Vec3 | None = None,
 ) -> TruthView:
     """From ``SimRig.truth()``; ``image_size``: (width, height) of the frames, pixels."""
     g, obj, st = truth.gripper, truth.target, truth.stand
@@ -184,4 +208,5 @@ def truth_view(
         stand_mm=(st.x_mm, st.y_mm, 0.0),
         stand_yaw_rad=st.yaw_rad,
         path=path,
+        chosen_mm=chosen_mm,
     )
