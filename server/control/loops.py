@@ -455,16 +455,27 @@ class GraspLoop:
         try:
             while not move.done():
                 t = time.monotonic()
-                seen = await look(self.rig, t, self.features)
+                peek = asyncio.ensure_future(look(self.rig, t, self.features))
+                await asyncio.wait({peek, move}, return_when=asyncio.FIRST_COMPLETED)
+                if not peek.done():  # the move ended first: its look is the one after it
+                    peek.cancel()
+                    break
+                seen = peek.result()
                 n = sum(seen[s].gripper is not None for s in SIDES)
                 if n and (sighting is None or n > sighting[1]):
                     sighting = (t, n)
             await move
-        except GraspError:  # a pose out of reach: the sweep goes on from where the arm is
+        except GraspError:  # a pose out of reach: the search goes on from where the arm is
             return await look(self.rig, time.monotonic(), self.features)
-        finally:
-            if not move.done():
-                move.cancel()
+        except asyncio.CancelledError:
+            move.cancel()  # a cancel has stopped the devices already
+            raise
+        except BaseException:
+            # A look failed (a camera): the move's command ends before the error goes on,
+            # so that no reply is left unread on the arm's line.
+            with contextlib.suppress(Exception):
+                await move
+            raise
         t1 = time.monotonic()
         feats = await look(self.rig, t1, self.features)
         log.debug("event=search_move to=%s took_s=%.2f sighting=%s seen=%s", np.round(end),
