@@ -72,6 +72,7 @@ def test_every_section_has_positive_figures(quick: tuple[dict[str, Any], str]) -
         _positive(fast["per_repetition"], "median_s")
         _positive(fast, "loop_hz")
     assert r["end_to_end"]["time_scale_1"]["skipped"]  # --quick
+    assert r["end_to_end"]["time_to_lift"]["skipped"]
 
     sizes = r["growth"]["image_size"]
     assert [(g["width"], g["height"]) for g in sizes] == [(384, 288), (768, 576), (1536, 1152)]
@@ -110,3 +111,23 @@ def test_bad_arguments_are_refused(capsys: pytest.CaptureFixture[str]) -> None:
     args = _parser().parse_args(["bench", "--repeat", "0"])
     assert args.func(args) == 2
     assert "--repeat" in capsys.readouterr().err
+
+
+def test_time_to_lift_at_real_speed_with_each_phase_and_the_motions_limit() -> None:
+    from server.bench.speed import PHASES, lines, time_to_lift
+
+    r = time_to_lift(1)
+    assert [g["session_grasp"] for g in r["grasps"]] == [1, 2]
+    for kind in ("cold", "warm"):
+        f = r[kind]
+        assert f["lifted"] == 1, r["grasps"]
+        g = next(g for g in r["grasps"] if g["session_grasp"] == (1 if kind == "cold" else 2))
+        # The phases tile the time from the request to the lift; the motions fit inside it.
+        assert sum(g["phases_s"].values()) == pytest.approx(g["to_lift_s"], abs=0.05)
+        assert 0 < g["motion_s"] <= g["to_lift_s"]
+        assert set(f["phase_share"]) == set(PHASES)
+        assert g["phases_s"]["ballistic"] > 0 and g["phases_s"]["lift"] > 0
+    cold, warm = (next(g for g in r["grasps"] if g["session_grasp"] == k) for k in (1, 2))
+    assert cold["phases_s"]["searching"] > 0 and warm["phases_s"]["searching"] < 0.1
+    text = "\n".join(lines(r))
+    assert "cold: 1/1 lifted" in text and "warm: 1/1 lifted" in text

@@ -45,6 +45,13 @@ def add_bench_parser(sub: Subparsers[argparse.ArgumentParser], parents: list[Any
         metavar="N",
         help="grasps at real speed, tens of seconds each (default 2, quick 0)",
     )
+    p.add_argument(
+        "--lift-sessions",
+        type=int,
+        metavar="N",
+        help="sessions timed from grasp request to lift at real speed, a cold and a warm "
+        "grasp each (default 5, quick 0)",
+    )
     p.add_argument("--trials", type=_ints, metavar="N,M", help="experiment sizes (default 6,12)")
     p.add_argument("--workers", type=_ints, metavar="K,L", help="worker counts (default 1,2)")
     p.add_argument("--seed", type=int, help="scenario seed of the scenes and trials (default 1)")
@@ -55,9 +62,9 @@ def main_bench(args: argparse.Namespace) -> int:
     from server.bench.report import table, write_json
     from server.bench.run import BenchOptions, run
 
-    for name in ("repeat", "scenes", "grasps", "real_grasps"):
+    for name in ("repeat", "scenes", "grasps", "real_grasps", "lift_sessions"):
         v = getattr(args, name)
-        if v is not None and v < (0 if name == "real_grasps" else 1):
+        if v is not None and v < (0 if name in ("real_grasps", "lift_sessions") else 1):
             print(f"graspd: --{name.replace('_', '-')} is too small: {v}", file=sys.stderr)
             return 2
     try:
@@ -71,6 +78,7 @@ def main_bench(args: argparse.Namespace) -> int:
         scenes=args.scenes,
         grasps_fast=args.grasps,
         grasps_real=args.real_grasps,
+        lift_sessions=args.lift_sessions,
         trials=args.trials,
         workers=args.workers,
         seed=args.seed,

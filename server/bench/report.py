@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from server.bench.run import finite
+from server.bench.speed import lines as lift_lines
 from server.bench.vision import METHODS
 
 LABELS = {
@@ -156,6 +157,12 @@ def table(r: dict[str, Any]) -> str:
         f"cameras' {fps:g} frames/s ({1e3 / fps:.0f} ms) bound the loop, not the code"
     )
 
+    add("")
+    lift = r["end_to_end"].get("time_to_lift", {"skipped": True, "reason": "not run"})
+    if lift.get("skipped"):
+        add(f"Time to lift at real speed: skipped ({lift['reason']})")
+    else:
+        lines.extend(lift_lines(lift))
     add("")
     add("Growth with image size (same scenes, intrinsics scaled with the image), per pair")
     add(

@@ -9,7 +9,7 @@ from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 from typing import Any
 
-from server.bench import frames, loop, timing, vision
+from server.bench import frames, loop, speed, timing, vision
 
 
 @dataclass(frozen=True)
@@ -27,6 +27,8 @@ class BenchOptions:
     """Grasps at device time 0 (the code's own cost)."""
     grasps_real: int = 2
     """Grasps at real device speed (time_scale 1); 0 skips them."""
+    lift_sessions: int = 5
+    """Sessions (a cold and a warm grasp each) timed to the lift at real speed; 0 skips."""
     trials: tuple[int, ...] = (6, 12)
     workers: tuple[int, ...] = (1, 2)
     seed: int = 1
@@ -47,6 +49,7 @@ class BenchOptions:
                 "estimate_calls": 200,
                 "grasps_fast": 1,
                 "grasps_real": 0,
+                "lift_sessions": 0,
                 "trials": (1, 2),
             }
         if repeat is not None:
@@ -126,6 +129,11 @@ def run(opts: BenchOptions, progress: Progress | None = None) -> dict[str, Any]:
         e2e["time_scale_1"] = loop.grasps(opts.grasps_real, 1.0)
     else:
         e2e["time_scale_1"] = {"skipped": True, "reason": "--quick"}
+    if opts.lift_sessions > 0:
+        say(f"time to lift: {opts.lift_sessions} session(s) of two grasps at real speed")
+        e2e["time_to_lift"] = speed.time_to_lift(opts.lift_sessions)
+    else:
+        e2e["time_to_lift"] = {"skipped": True, "reason": "--quick or --lift-sessions 0"}
     out["end_to_end"] = e2e
 
     say("growth with image size")
