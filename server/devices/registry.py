@@ -22,6 +22,8 @@ TYPES: dict[str, str] = {
     "dperception": "server.devices.ptu.dperception",
     "isel": "server.devices.stand.isel",
     "opencv": "server.devices.camera.opencv",
+    "so101": "server.devices.arm.so101",
+    "sts_pan_tilt": "server.devices.ptu.sts",
 }
 """Type name -> the module (a model's folder) that declares ``DEVICE``."""
 
