@@ -40,10 +40,13 @@ import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
+from server.sim.backend import Backend
 from server.sim.clock import SimClock
 from server.sim.emulators.feetech_servo import Servo
 from server.sim.faults import SERIAL_MODES, Fault, FaultSwitch
+from server.sim.kinematic import as_backend
 from server.sim.link import PtyLink
+from server.sim.motion import Move
 
 log = logging.getLogger(__name__)
 
@@ -65,9 +68,9 @@ def _reader(address: int, length: int) -> Run:
     return lambda s: s.read(address, length)
 
 
-def _writer(address: int, data: bytes) -> Run:
+def _writer(address: int, data: bytes, starts: list[Move] | None = None) -> Run:
     def run(s: Servo) -> bytes:
-        s.write(address, data)
+        s.write(address, data, starts)
         return b""
 
     return run
@@ -110,20 +113,25 @@ class FeetechBusEmulator:
 
     def __init__(
         self,
-        clock: SimClock,
+        world: Backend | SimClock,
         ids: Iterable[int] = range(1, 11),
         *,
         positions: dict[int, int] | None = None,
         seed: int = 0,
+        joints: dict[int, str] | None = None,
     ) -> None:
-        self.clock = clock
+        """``world``: the rig's backend (the servos turn its joints, named by ``joints`` or
+        ``servo<id>``), or a clock for a bus of its own."""
+        self.backend = as_backend(world)
+        self.clock = self.backend.clock
         positions = positions or {}
+        joints = joints or {}
         self.servos: dict[int, Servo] = {}
         self.servo_faults: dict[int, FaultSwitch] = {}
         for i in ids:
             if not 0 <= i <= 0xFD:
                 raise ValueError(f"servo id {i} outside 0..253")
-            self.servos[i] = Servo(i, clock, positions.get(i, 2048))
+            self.servos[i] = Servo(i, self.backend, positions.get(i, 2048), joints.get(i))
             self.servo_faults[i] = FaultSwitch(FEETECH_MODES)
         self.faults = FaultSwitch(FEETECH_MODES)
         self.error_bits = OVERLOAD
@@ -230,10 +238,13 @@ class FeetechBusEmulator:
                 return b""
             address, length = params[0], params[1]
             step = length + 1
+            starts: list[Move] = []  # the servos start at one instant, as on the wire
             for k in range(0, len(params) - 2 - step + 1, step):
                 chunk = params[2 + k : 2 + k + step]
-                data = bytes(chunk[1:])
-                await self._serve_one(chunk[0], bus_fault, _writer(address, data), silent=True)
+                run = _writer(address, bytes(chunk[1:]), starts)
+                await self._serve_one(chunk[0], bus_fault, run, silent=True)
+            if starts:
+                self.backend.move(starts)
             return b""
         if instr == ACTION:
             ids = list(self.servos) if target == BROADCAST else [target]

@@ -14,14 +14,15 @@ Behaviour the vendor documents loosely, as chosen here:
   effect at once whatever ``lock`` says (persistence over power-off is not modelled);
 - ``alarm`` holds error bits reported in every status packet (a hot or overloaded servo);
 - the load is 0 (nothing pulls on a simulated horn), voltage 12.0 V, temperature 30 °C.
+
+Its horn is a joint of the world's backend (``backend.joint``, in counts): on a rig the
+world moves what the servo turns; alone, a kinematic backend of its own.
 """
 
 from __future__ import annotations
 
-import math
-
-from server.sim.clock import SimClock
-from server.sim.motion import Trapezoid
+from server.sim.backend import Backend
+from server.sim.motion import Axis, Move
 
 MODEL = 777
 TOP_SPEED = 3400.0  # steps/s at goal speed 0 (about 50 rpm, the STS3215's no-load speed)
@@ -72,14 +73,16 @@ def _sign_magnitude(value: int, bit: int = 15) -> int:
 
 
 class Servo:
-    def __init__(self, servo_id: int, clock: SimClock, position: int = 2048) -> None:
-        self.clock = clock
+    def __init__(
+        self, servo_id: int, backend: Backend, position: int = 2048, joint: str | None = None
+    ) -> None:
+        self.backend = backend
         self.table = bytearray(256)
         for address, value in _DEFAULTS.items():
             self.table[address] = value
         self.table[ADDR_ID] = servo_id
         self.table[ADDR_GOAL : ADDR_GOAL + 2] = position.to_bytes(2, "little")
-        self._move = Trapezoid(position, position, 0.0, 0.0, clock.now())
+        self.axis: Axis = backend.joint(joint or f"servo{servo_id}", float(position))
         self.alarm = 0
         """Error bits reported in every status packet, set by tests."""
         self.staged: tuple[int, bytes] | None = None
@@ -95,23 +98,15 @@ class Servo:
 
     # -- motion --------------------------------------------------------------------------
 
-    def _elapsed(self) -> float:
-        return self.clock.device_elapsed(self._move.t0)
-
     def position(self) -> float:
-        return self._move.position_at(self._elapsed())
+        return self.axis.position()
 
     def speed(self) -> float:
         """Steps/s now, by a central difference of the planned profile."""
-        t, h = self._elapsed(), 1e-3
-        if not math.isfinite(t) or t >= self._move.duration():
-            return 0.0
-        return (self._move.position_at(t + h) - self._move.position_at(max(0.0, t - h))) / (
-            t + h - max(0.0, t - h)
-        )
+        return self.axis.velocity() if self.axis.moving() else 0.0
 
     def moving(self) -> bool:
-        return self._elapsed() < self._move.duration()
+        return self.axis.moving()
 
     def _limits(self) -> tuple[int, int]:
         low, high = _word(self.table, ADDR_MIN_LIMIT), _word(self.table, ADDR_MAX_LIMIT)
@@ -120,6 +115,11 @@ class Servo:
         return low, high
 
     def _start(self) -> None:
+        move = self.planned()
+        self.backend.move([move])
+
+    def planned(self) -> Move:
+        """The move the registers ask for now (the emulator starts a sync write's together)."""
         raw = _word(self.table, ADDR_GOAL)
         goal = -(raw & 0x7FFF) if raw & 0x8000 else raw
         low, high = self._limits()
@@ -127,15 +127,14 @@ class Servo:
         speed_raw = _word(self.table, ADDR_GOAL_SPEED) & 0x7FFF
         speed = float(speed_raw) if speed_raw else TOP_SPEED
         accel = self.table[ADDR_ACCEL] * ACCEL_UNIT
-        self._move = Trapezoid(self.position(), goal, speed, accel, self.clock.now())
+        return Move(self.axis, float(goal), speed, accel)
 
     def halt(self) -> None:
-        p = self.position()
-        self._move = Trapezoid(p, p, 0.0, 0.0, self.clock.now())
+        self.axis.halt()
 
     def set_position(self, position: float) -> None:
         """Teleport (a knock, or a test's starting pose)."""
-        self._move = Trapezoid(position, position, 0.0, 0.0, self.clock.now())
+        self.axis.set_position(position)
 
     def power_cycle(self) -> None:
         """Lose RAM: torque off, stopped where it is, nothing staged."""
@@ -157,7 +156,9 @@ class Servo:
         self._refresh()
         return bytes(self.table[address : address + length]).ljust(length, b"\x00")
 
-    def write(self, address: int, data: bytes) -> None:
+    def write(self, address: int, data: bytes, starts: list[Move] | None = None) -> None:
+        """Write the table; a move it asks for starts now, or is added to ``starts`` for the
+        caller to start with others' (a sync write's joints start at one instant)."""
         span = range(address, min(address + len(data), len(self.table)))
         for a, value in zip(span, data, strict=False):
             if a not in _READ_ONLY:
@@ -165,4 +166,7 @@ class Servo:
         if ADDR_TORQUE in span and not self.torque:
             self.halt()
         elif self.torque and any(a in span for a in range(ADDR_TORQUE, ADDR_GOAL_SPEED + 2)):
-            self._start()
+            if starts is None:
+                self._start()
+            else:
+                starts.append(self.planned())
