@@ -241,8 +241,8 @@ class FeetechBusEmulator:
             starts: list[Move] = []  # the servos start at one instant, as on the wire
             for k in range(0, len(params) - 2 - step + 1, step):
                 chunk = params[2 + k : 2 + k + step]
-                run = _writer(address, bytes(chunk[1:]), starts)
-                await self._serve_one(chunk[0], bus_fault, run, silent=True)
+                write = _writer(address, bytes(chunk[1:]), starts)
+                await self._serve_one(chunk[0], bus_fault, write, silent=True)
             if starts:
                 self.backend.move(starts)
             return b""
