@@ -71,6 +71,11 @@ def _add_serve(sub: Subparsers[argparse.ArgumentParser], common: argparse.Argume
         description="Run the daemon. Without --config: an embedded simulated rig.",
     )
     p.add_argument("--config", metavar="FILE", help="TOML config (default: embedded sim rig)")
+    p.add_argument(
+        "--rig",
+        choices=("paper", "so101"),
+        help="which rig (the config's [rig] kind; default paper): docs/so101.md for so101",
+    )
     p.add_argument("--host", help="address to bind (default 127.0.0.1, or the config's)")
     p.add_argument("--port", type=int, help="port to bind (default 8080, or the config's)")
     p.add_argument("--token", help="require this bearer token on API requests")
@@ -132,12 +137,17 @@ def _serve(args: argparse.Namespace) -> int:
     import secrets
 
     from server.api.auth import MAKE_TOKEN, weak_token
-    from server.daemon.config import ConfigError, DaemonConfig, load_config
+    from server.daemon.config import ConfigError, load_config, parse_config
 
     try:
-        config = load_config(args.config) if args.config else DaemonConfig()
+        rig = {"rig": {"kind": args.rig}} if args.rig else {}
+        config = load_config(args.config) if args.config else parse_config(rig, "<--rig>")
     except ConfigError as e:
         print(f"graspd: {e}", file=sys.stderr)
+        return 2
+    if args.rig and config.rig.kind != args.rig:
+        print(f"graspd: --rig {args.rig}, but {args.config} says [rig] kind = "
+              f"{config.rig.kind!r}", file=sys.stderr)  # fmt: skip
         return 2
     server = config.server
     if args.host is not None:

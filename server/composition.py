@@ -12,13 +12,14 @@ import tempfile
 from functools import partial
 from pathlib import Path
 
-from server.daemon.config import CAMERA_SIDES, DaemonConfig, camera_name, on_ports
+from server.daemon.config import CAMERA_SIDES, DaemonConfig, camera_name, on_ports, port_key
 from server.daemon.supervisor import BuiltRig, RigFactory
 from server.devices.base import Device
 from server.devices.camera.inprocess import InProcessCamera
 from server.devices.events import EventBus
 from server.devices.registry import device_type
 from server.sim.rig import SimRig
+from server.sim.so101 import make_sim_rig
 
 
 def drivers(config: DaemonConfig, bus: EventBus) -> list[Device]:
@@ -48,12 +49,13 @@ def rig_factory(rig: SimRig | None = None) -> RigFactory:
 
 
 async def _simulated(config: DaemonConfig, bus: EventBus, given: SimRig | None) -> BuiltRig:
-    sim = given or SimRig(
+    sim = given or make_sim_rig(
+        config.rig.kind,
         seed=config.rig.seed,
         time_scale=config.rig.time_scale,
         render_process=config.rig.render_process,
     )
-    missing = [n for n in config.serial_configs() if n not in sim.emulators]
+    missing = [n for n in config.serial_configs() if port_key(config, n) not in sim.emulators]
     if missing:
         raise ValueError(
             f"the simulated rig has no device {', '.join(missing)} "

@@ -29,6 +29,12 @@ DEFAULT_DEVICES: dict[str, str] = dict(
 )
 """The rig of the paper, name -> type: what ``[devices]`` holds when the file says nothing.
 A table under one of these names without ``type`` keeps the default's type and settings."""
+RIG_DEVICES: dict[str, dict[str, str]] = {
+    "paper": DEFAULT_DEVICES,
+    "so101": {names.ptu("left"): "sts_pan_tilt", names.ptu("right"): "sts_pan_tilt",
+              names.ARM: "so101"},
+}  # fmt: skip
+"""Each ``[rig] kind``'s devices: the SO-101 rig has its heads on a fixed frame, no stand."""
 CAMERA_SIDES = names.SIDES
 camera_name = names.camera
 
@@ -62,6 +68,9 @@ class ServerConfig:
 
 @dataclass
 class RigConfig:
+    kind: Literal["paper", "so101"] = "paper"
+    """Which rig: the paper's (PTUs, ISEL stand, Movemaster) or the SO-101 on a Feetech bus
+    with servo heads (docs/so101.md). It picks the devices' defaults and the simulated rig."""
     simulated: bool = True
     """Run the simulated rig inside the daemon (so nothing real moves by accident); ``false``:
     drive the ports below, real hardware or a ``graspd sim``."""
@@ -79,8 +88,17 @@ class RigConfig:
     """The external simulator's control URL, from the ports file only (the loader refuses it)."""
 
 
-def default_devices() -> dict[str, Any]:
-    return {name: device_type(kind).config() for name, kind in DEFAULT_DEVICES.items()}
+def default_devices(rig: str = "paper") -> dict[str, Any]:
+    out = {name: device_type(kind).config() for name, kind in RIG_DEVICES[rig].items()}
+    if rig == "so101":  # the right head's servos by default
+        out[names.ptu("right")] = dataclasses.replace(out[names.ptu("right")], ids=(9, 10))
+    return out
+
+
+def port_key(config: DaemonConfig, name: str) -> str:
+    """The ports-file key of a serial device: its name, or its bus's (``PORT_KEY``) when
+    several devices share one line."""
+    return str(getattr(config.devices[name], "PORT_KEY", name))
 
 
 @dataclass
@@ -182,7 +200,9 @@ def parse_config(
     try:
         rest = {k: v for k, v in data.items() if k not in ("devices", "cameras")}
         config = convert(DaemonConfig, rest, base=DaemonConfig())
-        config.devices = _typed(data.get("devices", {}), default_devices(), "devices", MOVERS)
+        config.devices = _typed(
+            data.get("devices", {}), default_devices(config.rig.kind), "devices", MOVERS
+        )
         cams = data.get("cameras", {})
         check_keys(
             CamerasConfig, {k: {} for k in cams} if isinstance(cams, Mapping) else cams, "cameras"
@@ -224,7 +244,9 @@ def _typed(tables: Any, defaults: dict[str, Any], section: str, families: tuple[
 def _port_keys(config: DaemonConfig) -> list[tuple[str, tuple[str, ...]]]:
     """Ports-file key -> where the config holds it, for every serial device and camera."""
     keys: list[tuple[str, tuple[str, ...]]]
-    keys = [(n, ("devices", n, "serial", "port")) for n in config.serial_configs()]
+    keys = [
+        (port_key(config, n), ("devices", n, "serial", "port")) for n in config.serial_configs()
+    ]
     keys += [(camera_name(s), ("cameras", s, "source")) for s in CAMERA_SIDES]
     return keys
 
@@ -258,7 +280,7 @@ def on_ports(config: DaemonConfig, ports: Mapping[str, str]) -> DaemonConfig:
     for name in config.serial_configs():
         cfg = devices[name]
         serial = dataclasses.replace(
-            cfg.serial, port=ports[name], bytesize=8, parity="N", stopbits=1
+            cfg.serial, port=ports[port_key(config, name)], bytesize=8, parity="N", stopbits=1
         )
         devices[name] = dataclasses.replace(cfg, serial=serial)
     cams = config.cameras

@@ -89,20 +89,12 @@ class SimRig:
         self.backend: Backend = make_backend(physics or DEFAULT_PHYSICS, self.clock)
         self.rng = np.random.default_rng(self.seeds["aim"])
         self.disturbance_rng = np.random.default_rng(self.seeds["disturbance"])
-        zl_p, zl_t, zr_p, zr_t = ptu_zero_rad
-        w, s = self.backend, self.seeds
-        self.ptu_left = PtuEmulator(
-            w, s["ptu_left"], pan_zero_rad=zl_p, tilt_zero_rad=zl_t, unit="ptu_left"
+        self.world = self._make_devices(
+            head or HeadParams(), stand_axes_mm, ptu_zero_rad, kin_error_scale
         )
-        self.ptu_right = PtuEmulator(
-            w, s["ptu_right"], pan_zero_rad=zr_p, tilt_zero_rad=zr_t, unit="ptu_right"
-        )
-        self.stand = IselEmulator(w, s["stand"], start_mm=stand_axes_mm)
-        self.arm = MovemasterEmulator(w, s["arm"], kin_error_scale=kin_error_scale, unit="arm")
-        self.world = World(head or HeadParams(), w, self.ptu_left, self.ptu_right, self.stand)
         self.backend.place(obj or SceneObject(position=np.array([300.0, 0.0, 40.0])))
         self.imaging = imaging or ImagingParams()
-        self.camera_seeds = {side: s[f"camera_{side}"] for side in CAMERAS}
+        self.camera_seeds = {side: self.seeds[f"camera_{side}"] for side in CAMERAS}
         """Each camera's renderer seed (its table texture and noise), wherever it renders."""
         self.renderers = {
             side: Renderer(*CCIR_SIZE, self.imaging, seed=s)
@@ -114,6 +106,27 @@ class SimRig:
         self._last: dict[str, np.ndarray] = {}
         self._aim_error = math.radians(aim_error_deg)
         self.ports: dict[str, str] = {}
+
+    def _make_devices(
+        self,
+        head: HeadParams,
+        stand_axes_mm: tuple[float, float, float],
+        ptu_zero_rad: tuple[float, float, float, float],
+        kin_error_scale: float,
+    ) -> World:
+        """The paper's rig: two PTUs, the ISEL stand, the Movemaster arm; the world they
+        make. (Another rig, ``sim.so101``, makes its own.)"""
+        zl_p, zl_t, zr_p, zr_t = ptu_zero_rad
+        w, s = self.backend, self.seeds
+        self.ptu_left = PtuEmulator(
+            w, s["ptu_left"], pan_zero_rad=zl_p, tilt_zero_rad=zl_t, unit="ptu_left"
+        )
+        self.ptu_right = PtuEmulator(
+            w, s["ptu_right"], pan_zero_rad=zr_p, tilt_zero_rad=zr_t, unit="ptu_right"
+        )
+        self.stand = IselEmulator(w, s["stand"], start_mm=stand_axes_mm)
+        self.arm = MovemasterEmulator(w, s["arm"], kin_error_scale=kin_error_scale, unit="arm")
+        return World(head, w, self.ptu_left, self.ptu_right, self.stand)
 
     @property
     def emulators(self) -> dict[str, Any]:

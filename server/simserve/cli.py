@@ -50,6 +50,7 @@ async def run_sim(args: argparse.Namespace) -> int:
         host=args.host,
         port=args.port,
         fps=args.fps,
+        kind=args.rig,
     )
     ports_path = Path(args.ports_json) if args.ports_json else None
     ports: dict[str, str] = {}
@@ -125,6 +126,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "config/external-sim.toml reads)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated rig (default 0)")
+    p.add_argument(
+        "--rig",
+        choices=("paper", "so101"),
+        default="paper",
+        help="which rig: paper (ptu_left, ptu_right, stand, arm) or so101 (one bus)",
+    )
     p.add_argument(
         "--time-scale",
         type=_non_negative,

@@ -86,11 +86,12 @@ class SimService:
         port: int = 0,
         fps: float = DEFAULT_FPS,
         rig: SimRig | None = None,
+        kind: str = "paper",
     ) -> None:
         # The rig (numpy, the renderer) is imported here: `graspd --help` should not pay.
-        from server.sim.rig import SimRig
+        from server.sim.so101 import make_sim_rig
 
-        self.rig = rig if rig is not None else SimRig(seed, time_scale)
+        self.rig = rig if rig is not None else make_sim_rig(kind, seed=seed, time_scale=time_scale)
         self.host = host
         self.port = port
         self.fps = fps
@@ -137,7 +138,7 @@ class SimService:
         await site.start()
         bound = self._runner.addresses[0][1]
         self.control_url = f"http://{url_host(self.host)}:{bound}"
-        self.ports = {name: serial_ports[name] for name in names.SERIAL}
+        self.ports = dict(serial_ports)  # the paper's four devices, or the SO-101's bus
         for side in names.SIDES:
             self.ports[names.camera(side)] = f"{self.control_url}/camera/{side}/stream"
         self.ports["control"] = self.control_url

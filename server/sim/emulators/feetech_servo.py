@@ -21,6 +21,8 @@ world moves what the servo turns; alone, a kinematic backend of its own.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from server.sim.backend import Backend
 from server.sim.motion import Axis, Move
 
@@ -83,10 +85,24 @@ class Servo:
         self.table[ADDR_ID] = servo_id
         self.table[ADDR_GOAL : ADDR_GOAL + 2] = position.to_bytes(2, "little")
         self.axis: Axis = backend.joint(joint or f"servo{servo_id}", float(position))
-        self.alarm = 0
+        self._to_axis: Callable[[float], float] = float
+        self._to_counts: Callable[[float], float] = float
+        self.alarm: int = 0
         """Error bits reported in every status packet, set by tests."""
         self.staged: tuple[int, bytes] | None = None
         """A REG WRITE waiting for ACTION."""
+
+    def set_transmission(
+        self, to_axis: Callable[[float], float], to_counts: Callable[[float], float]
+    ) -> None:
+        """What the horn drives, in the world's units (linear: a jaw's opening in mm); the
+        joint keeps the servo's present count."""
+        here = self.position()
+        self._to_axis, self._to_counts = to_axis, to_counts
+        self.axis.set_position(to_axis(here))
+
+    def _per_count(self) -> float:
+        return abs(self._to_axis(1.0) - self._to_axis(0.0))
 
     @property
     def servo_id(self) -> int:
@@ -99,11 +115,11 @@ class Servo:
     # -- motion --------------------------------------------------------------------------
 
     def position(self) -> float:
-        return self.axis.position()
+        return self._to_counts(self.axis.position())
 
     def speed(self) -> float:
         """Steps/s now, by a central difference of the planned profile."""
-        return self.axis.velocity() if self.axis.moving() else 0.0
+        return self.axis.velocity() / self._per_count() if self.axis.moving() else 0.0
 
     def moving(self) -> bool:
         return self.axis.moving()
@@ -127,14 +143,15 @@ class Servo:
         speed_raw = _word(self.table, ADDR_GOAL_SPEED) & 0x7FFF
         speed = float(speed_raw) if speed_raw else TOP_SPEED
         accel = self.table[ADDR_ACCEL] * ACCEL_UNIT
-        return Move(self.axis, float(goal), speed, accel)
+        k = self._per_count()
+        return Move(self.axis, self._to_axis(goal), speed * k, accel * k)
 
     def halt(self) -> None:
         self.axis.halt()
 
     def set_position(self, position: float) -> None:
         """Teleport (a knock, or a test's starting pose)."""
-        self.axis.set_position(position)
+        self.axis.set_position(self._to_axis(position))
 
     def power_cycle(self) -> None:
         """Lose RAM: torque off, stopped where it is, nothing staged."""

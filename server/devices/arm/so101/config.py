@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from server.devices.arm.kinematics import Workspace
 from server.devices.arm.so101.kinematics import So101Geometry
@@ -22,6 +23,8 @@ def _workspace() -> Workspace:
 @dataclass(frozen=True)
 class So101Config:
     type: str = "so101"
+    PORT_KEY: ClassVar[str] = "bus"
+    """The ports-file key of its line: a simulated rig's one bus carries every servo."""
     serial: SerialConfig = field(
         default_factory=lambda: SerialConfig(baudrate=DEFAULT_BAUDRATE, timeout_s=0.1)
     )

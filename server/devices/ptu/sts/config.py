@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from server.devices.feetech.config import DEFAULT_BAUDRATE, FeetechBusConfig
 from server.devices.serial_line import SerialConfig
@@ -11,6 +12,7 @@ from server.devices.serial_line import SerialConfig
 @dataclass(frozen=True)
 class StsPanTiltConfig:
     type: str = "sts_pan_tilt"
+    PORT_KEY: ClassVar[str] = "bus"
     serial: SerialConfig = field(
         default_factory=lambda: SerialConfig(baudrate=DEFAULT_BAUDRATE, timeout_s=0.1)
     )
