@@ -10,10 +10,14 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
 from server.devices.arm.kinematics import ArmGeometry, in_workspace
+from server.devices.arm.so101.config import So101Config
+from server.devices.arm.so101.kinematics import So101Geometry
+from server.devices.arm.so101.kinematics import solve as so101_solve
 from server.sim.camera_model import Intrinsics
 from server.sim.head import HeadParams, Mounting, StandPlacement
 from server.sim.scene import SceneObject
@@ -87,9 +91,22 @@ class ProtocolConfig:
 
 
 @dataclass(frozen=True)
+class RigSpec:
+    """Which simulated rig the trials run on (``[rig]`` in a scenario file)."""
+
+    kind: Literal["paper", "so101"] = "paper"
+    """The paper's rig, or the SO-101 on a Feetech bus with servo heads on a fixed frame
+    (``server.sim.so101``: the frame stands where the paper's stand would, locked)."""
+    joint_zero_deg: float = 5.0
+    """SO-101: ± each arm joint's true encoder zero off its nominal count (the gripper's
+    too); the driver is never told them."""
+
+
+@dataclass(frozen=True)
 class Scenario:
     ranges: Ranges = field(default_factory=Ranges)
     protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
+    rig: RigSpec = field(default_factory=RigSpec)
 
 
 def load_scenario(path: str | os.PathLike[str]) -> Scenario:
@@ -112,6 +129,7 @@ class TrialSpec:
     kin_error_scale: float
     gripper_start_mm: tuple[float, float, float]
     aim_error_deg: float
+    rig: RigSpec = field(default_factory=RigSpec)
 
     def scene_object(self) -> SceneObject:
         return SceneObject(position=np.array(self.object_base_mm, float))
@@ -125,7 +143,17 @@ def _pm(rng: np.random.Generator, half: float) -> float:
     return float(rng.uniform(-half, half))
 
 
-def sample_trial(index: int, seed: int, delta_range: Span, r: Ranges) -> TrialSpec:
+def _reachable(rig: RigSpec, start: tuple[float, float, float]) -> bool:
+    if rig.kind == "so101":
+        ws = So101Config().workspace
+        return ws.check(*start)[0] and so101_solve(So101Geometry(), *start, 0.0, 0.0)[0] is not None
+    return in_workspace(ArmGeometry(), (*start, 0.0, 0.0))[0]
+
+
+def sample_trial(
+    index: int, seed: int, delta_range: Span, r: Ranges, rig: RigSpec | None = None
+) -> TrialSpec:
+    rig = rig or RigSpec()
     rng = np.random.default_rng(seed)
 
     def intrinsics() -> Intrinsics:
@@ -158,7 +186,6 @@ def sample_trial(index: int, seed: int, delta_range: Span, r: Ranges) -> TrialSp
     head = HeadParams(stand, mounting(), mounting(), intrinsics(), intrinsics())
     zero = tuple(math.radians(_pm(rng, r.ptu_zero_deg)) for _ in range(4))
     u = np.array(obj[:2]) / np.hypot(*obj[:2])
-    geom = ArmGeometry()
     for _ in range(100):  # a start pose the arm can take (the operator would not pick another)
         radial = _u(rng, r.start_radial_mm)
         lateral = _pm(rng, r.start_lateral_mm)
@@ -167,7 +194,7 @@ def sample_trial(index: int, seed: int, delta_range: Span, r: Ranges) -> TrialSp
             obj[1] - radial * u[1] + lateral * u[0],
             obj[2] + 5.0 + _u(rng, r.start_height_mm),
         )
-        if in_workspace(geom, (*start, 0.0, 0.0))[0]:
+        if _reachable(rig, start):
             break
     return TrialSpec(
         index=index,
@@ -181,6 +208,7 @@ def sample_trial(index: int, seed: int, delta_range: Span, r: Ranges) -> TrialSp
         kin_error_scale=_u(rng, r.kin_error_scale),
         gripper_start_mm=start,
         aim_error_deg=r.aim_error_deg,
+        rig=rig,
     )
 
 
@@ -189,5 +217,6 @@ def trials(scenario: Scenario, per_range: int, seed: int) -> list[TrialSpec]:
     for k, dr in enumerate(scenario.protocol.delta_ranges_deg):
         for i in range(per_range):
             span = (float(dr[0]), float(dr[1]))
-            out.append(sample_trial(i, seed * 1_000_003 + k * 10_007 + i, span, scenario.ranges))
+            trial_seed = seed * 1_000_003 + k * 10_007 + i
+            out.append(sample_trial(i, trial_seed, span, scenario.ranges, scenario.rig))
     return out

@@ -16,7 +16,7 @@ import numpy as np
 
 from server.composition import rig_factory
 from server.control.grasp import Outcome
-from server.daemon.config import ControlConfig, DaemonConfig
+from server.daemon.config import ControlConfig, DaemonConfig, RigConfig, default_devices
 from server.daemon.control import ControlService
 from server.daemon.supervisor import Supervisor
 from server.devices import names
@@ -25,6 +25,7 @@ from server.devices.stand.base import StandBase
 from server.experiments.scenario import ProtocolConfig, TrialSpec
 from server.sim.oracle import OracleEstimator
 from server.sim.rig import SimRig
+from server.sim.so101 import make_sim_rig
 from server.sim.task import DISTURBANCES
 from server.sim.truth import Truth
 
@@ -60,7 +61,10 @@ class TrialResult:
 
 def make_rig(spec: TrialSpec, physics: str | None = None) -> SimRig:
     """The trial's rig; ``physics``: its world's backend (default: the rig's)."""
-    return SimRig(
+    extra = {"joint_zero_deg": spec.rig.joint_zero_deg} if spec.rig.kind == "so101" else {}
+    return make_sim_rig(
+        spec.rig.kind,
+        **extra,
         seed=spec.seed % (1 << 31),
         time_scale=0.0,
         head=spec.head,
@@ -127,7 +131,8 @@ async def _run_trial(
     physics: str | None = None,
 ) -> TrialResult:
     rig = make_rig(spec, physics)
-    cfg = DaemonConfig()
+    kind = spec.rig.kind
+    cfg = DaemonConfig(rig=RigConfig(kind=kind), devices=default_devices(kind))
     cfg.rig.time_scale = 0.0
     # Frames when the loop looks, not at 25 per wall second: a trial, its frames' noise
     # included, is then a function of its seed (CameraConfig.on_demand).
@@ -173,8 +178,10 @@ async def _run_trial(
         # The operator's set-up: the stand to where this trial wants it (after its
         # reference run), the heads pointed roughly at the object, the gripper in view.
         left, right, height = spec.stand_axes_mm
-        stand, arm = sup.device(names.STAND, StandBase), sup.device(names.ARM, ArmBase)
-        await stand.move_to(left_mm=left, right_mm=right, height_mm=height)
+        arm = sup.device(names.ARM, ArmBase)
+        if names.STAND in sup.devices:  # the SO-101's heads are on a frame set up so
+            stand = sup.device(names.STAND, StandBase)
+            await stand.move_to(left_mm=left, right_mm=right, height_mm=height)
         rig.initialize()
         await arm.move_to(*spec.gripper_start_mm)
         estimator = OracleEstimator(rig) if method == "oracle" else None
