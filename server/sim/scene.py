@@ -42,6 +42,10 @@ class GripperGeometry:
     jaw_thickness_mm: float = 4.0
     jaw_height_mm: float = 18.0
     """From the stripe (top edge) down to the jaw tip."""
+    stripe_frame_mm: float | None = None
+    """None: each stripe on its jaw's top edge, as far apart as the jaws. A width: the
+    stripes on a plate fixed to the gripper, this far apart whatever the opening (the
+    SO-101's fiducial plate, docs/so101.md)."""
 
 
 @dataclass
@@ -125,6 +129,8 @@ def gripper_solids(
         jaw_c = p + r @ np.array([0.0, y_jaw, -g.jaw_height_mm / 2])
         jaw_size = (g.jaw_length_mm, g.jaw_thickness_mm, g.jaw_height_mm)
         out.append(box_solid(jaw_c, r, jaw_size, JAW, LABEL_GRIPPER))
+        if g.stripe_frame_mm is not None:
+            y_jaw = side * (g.stripe_frame_mm / 2 + g.jaw_thickness_mm / 2)
         stripe_c = p + r @ np.array([0.0, y_jaw, 0.4])
         stripe = (g.stripe_length_mm, g.stripe_width_mm, 0.8)
         out.append(box_solid(stripe_c, r, stripe, STRIPE, LABEL_STRIPE_A + k))

@@ -16,10 +16,10 @@ What is true here and unknown to the controller:
   paper rig's stand placement and a fixed ``stand_axes_mm`` (as if an ISEL stand were
   locked there); ``move_stand`` still moves the whole frame on the table.
 
-The gripper in the world is the paper rig's parallel gripper (jaws 0-32 mm, stripes on both
-jaws' top edges: ``scene.GripperGeometry``), opened by servo 6 through the moving jaw's
-arc at its tip (79.8 mm from the pivot). The SO-101's own pivoting jaw and the fiducial
-plate on its fixed jaw are not modelled in the world yet (docs/so101.md).
+The gripper in the world is the paper rig's parallel gripper (jaws 0-32 mm), opened by
+servo 6 through the moving jaw's arc at its tip (79.8 mm from the pivot), with its stripes
+where the SO-101's fiducial plate holds them: 32 mm apart whatever the opening. The
+SO-101's own pivoting jaw is not modelled in the world yet (docs/so101.md).
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from server.sim.emulators.feetech import FeetechBusEmulator
 from server.sim.emulators.feetech_servo import Servo
 from server.sim.head import HeadParams, StandPlacement, aim_angles
 from server.sim.rig import SimRig
-from server.sim.scene import SceneObject
+from server.sim.scene import GripperGeometry, SceneObject
 from server.sim.world import World
 
 BUS = "bus"
@@ -45,6 +45,8 @@ HEAD_IDS = {"left": (7, 8), "right": (9, 10)}
 NOMINAL_ZERO = 2048
 STEP_RAD = 2 * math.pi / kin.STEPS_PER_REV
 JOINT_ZERO_DEG = 5.0
+FIDUCIAL_FRAME_MM = 32.0
+"""What the stripes frame on the fiducial plate (the driver's ``fiducial_frame_mm``)."""
 
 
 class _Jaw:
@@ -126,7 +128,8 @@ class So101Rig(SimRig):
             for side, (p, t) in HEAD_IDS.items()
         }
         self.frame = _Frame(stand_axes_mm)
-        return World(head, self.backend, self.heads["left"], self.heads["right"], self.frame)
+        plate = GripperGeometry(stripe_frame_mm=FIDUCIAL_FRAME_MM)
+        return World(head, self.backend, self.heads["left"], self.heads["right"], self.frame, plate)
 
     @property
     def emulators(self) -> dict[str, Any]:
