@@ -142,3 +142,21 @@ def test_serve_refuses_a_rig_the_config_contradicts(tmp_path: Path) -> None:
         capture_output=True, text=True, timeout=60, cwd=ROOT,
     )  # fmt: skip
     assert proc.returncode == 2 and "--rig so101" in proc.stderr
+
+
+def test_the_fiducial_stripes_do_not_move_with_the_jaws() -> None:
+    from server.sim.scene import LABEL_STRIPE_A, LABEL_STRIPE_B, GripperGeometry, gripper_solids
+
+    plate = GripperGeometry(stripe_frame_mm=32.0)
+
+    def stripes(opening: float, g: GripperGeometry) -> list[np.ndarray]:
+        solids = gripper_solids(np.zeros(3), 0.3, 0.0, 0.0, opening, g)
+        marks = (LABEL_STRIPE_A, LABEL_STRIPE_B)
+        return [s.centre for s in solids if any(lb in marks for lb in s.labels)]
+
+    for opening in (0.0, 10.0, 25.0):
+        a, b = stripes(opening, plate)
+        assert np.linalg.norm(a - b) == pytest.approx(32.0 + 4.0)  # frame + a jaw's thickness
+    a0, b0 = stripes(0.0, GripperGeometry())
+    a1, b1 = stripes(25.0, GripperGeometry())
+    assert np.linalg.norm(a1 - b1) - np.linalg.norm(a0 - b0) == pytest.approx(25.0)
