@@ -137,11 +137,16 @@ def _serve(args: argparse.Namespace) -> int:
     import secrets
 
     from server.api.auth import MAKE_TOKEN, weak_token
-    from server.daemon.config import ConfigError, load_config, parse_config
+    from server.daemon.config import ConfigError, DaemonConfig, load_config, parse_config
 
     try:
-        rig = {"rig": {"kind": args.rig}} if args.rig else {}
-        config = load_config(args.config) if args.config else parse_config(rig, "<--rig>")
+        if args.config:
+            config = load_config(args.config)
+        elif args.rig:
+            config = parse_config({"rig": {"kind": args.rig}}, "<--rig>")
+            config.path = None  # built-in defaults, not a file
+        else:
+            config = DaemonConfig()
     except ConfigError as e:
         print(f"graspd: {e}", file=sys.stderr)
         return 2

@@ -5,9 +5,14 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import os
+import signal
+import socket
 import subprocess
 import sys
 import time
+import urllib.error
+import urllib.request
 from pathlib import Path
 
 import api_support
@@ -160,3 +165,61 @@ def test_the_fiducial_stripes_do_not_move_with_the_jaws() -> None:
     a0, b0 = stripes(0.0, GripperGeometry())
     a1, b1 = stripes(25.0, GripperGeometry())
     assert np.linalg.norm(a1 - b1) - np.linalg.norm(a0 - b0) == pytest.approx(25.0)
+
+
+def _http(port: int, method: str, path: str, body: object = None) -> tuple[int, dict]:  # type: ignore[type-arg]
+    data = None if body is None else json.dumps(body).encode()
+    req = urllib.request.Request(f"http://127.0.0.1:{port}/api/v1/{path}", data, method=method)
+    req.add_header("Authorization", AUTH["Authorization"])
+    if data is not None:
+        req.add_header("Content-Type", "application/json")
+    try:
+        with urllib.request.urlopen(req, timeout=5) as r:
+            return r.status, json.loads(r.read())
+    except urllib.error.HTTPError as e:
+        return e.code, json.loads(e.read())
+    except OSError:
+        return 0, {}
+
+
+@pytest.mark.slow
+def test_graspd_serve_rig_so101_grasps_over_http(tmp_path: Path) -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = int(s.getsockname()[1])
+    token = AUTH["Authorization"].removeprefix("Bearer ")
+    cmd = [sys.executable, "-m", "server", "serve", "--rig", "so101", "--port", str(port),
+           "--viz-port", "0", "--time-scale", "0", "--token", token]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while True:
+            assert proc.poll() is None, proc.communicate()[1]
+            status, state = _http(port, "GET", "state")
+            devices = state.get("devices", {})
+            if status == 200 and devices and all(d["state"] == "ready" for d in devices.values()):
+                break
+            assert time.monotonic() < deadline, state
+            time.sleep(0.5)
+        assert {n: d["kind"] for n, d in devices.items() if d["kind"] != "camera"} == {
+            "ptu_left": "ptu", "ptu_right": "ptu", "arm": "arm"}  # fmt: skip
+        status, started = _http(port, "POST", "grasp", {"method": "adaptive"})
+        assert status == 202, started
+        while True:
+            _, grasp = _http(port, "GET", f"grasp/{started['id']}")
+            if grasp.get("state") == "done":
+                break
+            assert time.monotonic() < deadline + 120, grasp
+            time.sleep(0.5)
+        assert grasp["outcome"] == "succeeded", grasp
+        _, truth = _http(port, "GET", "sim/truth")
+        assert truth["objects"][0]["state"] == "held"
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.communicate(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
