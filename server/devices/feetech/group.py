@@ -77,10 +77,12 @@ class ServoGroup:
         last: dict[int, int] = {}
         still = 0
         while True:
+            # The flags first: once they say stopped, the positions read after are final.
+            moving = await self.moving(bus, ids)
             here = await self.present(bus, ids)
             if halted():
                 return here, True
-            if not await self.moving(bus, ids):
+            if not moving:
                 return here, False
             still = still + 1 if last and all(abs(here[i] - last[i]) <= 1 for i in ids) else 0
             if still >= STALL_POLLS:
