@@ -12,7 +12,8 @@ import tempfile
 from functools import partial
 from pathlib import Path
 
-from server.daemon.config import CAMERA_SIDES, DaemonConfig, camera_name, on_ports, port_key
+from server.daemon.config import CAMERA_SIDES, DaemonConfig, camera_name
+from server.daemon.ports import on_ports, port_key
 from server.daemon.supervisor import BuiltRig, RigFactory
 from server.devices.base import Device
 from server.devices.camera.inprocess import InProcessCamera

@@ -9,13 +9,13 @@ is the device's name everywhere (API, event log, ports file).
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from server.daemon.ports import apply_ports_file, port_keys
 from server.devices import names
 from server.devices.camera.config import CameraConfig
 from server.devices.registry import MOVERS, TYPES, device_type
@@ -93,12 +93,6 @@ def default_devices(rig: str = "paper") -> dict[str, Any]:
     if rig == "so101":  # the right head's servos by default
         out[names.ptu("right")] = dataclasses.replace(out[names.ptu("right")], ids=(9, 10))
     return out
-
-
-def port_key(config: DaemonConfig, name: str) -> str:
-    """The ports-file key of a serial device: its name, or its bus's (``PORT_KEY``) when
-    several devices share one line."""
-    return str(getattr(config.devices[name], "PORT_KEY", name))
 
 
 @dataclass
@@ -211,7 +205,7 @@ def parse_config(
         config.cameras = CamerasConfig(**sides)
         _check_rig(config, data)
         if config.rig.ports_file is not None:
-            config = _apply_ports_file(config, data, Path(path).parent)
+            config = apply_ports_file(config, data, Path(path).parent)
     except Invalid as e:
         raise ConfigError(path, str(e)) from None
     config.path = str(path)
@@ -241,16 +235,6 @@ def _typed(tables: Any, defaults: dict[str, Any], section: str, families: tuple[
     return out
 
 
-def _port_keys(config: DaemonConfig) -> list[tuple[str, tuple[str, ...]]]:
-    """Ports-file key -> where the config holds it, for every serial device and camera."""
-    keys: list[tuple[str, tuple[str, ...]]]
-    keys = [
-        (port_key(config, n), ("devices", n, "serial", "port")) for n in config.serial_configs()
-    ]
-    keys += [(camera_name(s), ("cameras", s, "source")) for s in CAMERA_SIDES]
-    return keys
-
-
 def _check_rig(config: DaemonConfig, data: Mapping[str, Any]) -> None:
     rig = config.rig
     if rig.time_scale < 0:
@@ -262,7 +246,7 @@ def _check_rig(config: DaemonConfig, data: Mapping[str, Any]) -> None:
     if rig.simulated:
         if rig.ports_file is not None:
             raise Invalid("[rig] has a ports_file but simulated = true; set simulated = false")
-        given = [".".join(k[:-1]) for _, k in _port_keys(config) if given_in(data, *k)]
+        given = [".".join(k[:-1]) for _, k in port_keys(config) if given_in(data, *k)]
         if given:  # ports given, simulated left at its default: most likely a forgotten line
             msg = f"[{given[0]}] sets a port or source, but [rig] simulated is true (the default)"
             raise Invalid(msg + "; set simulated = false to use real ports")
@@ -271,50 +255,3 @@ def _check_rig(config: DaemonConfig, data: Mapping[str, Any]) -> None:
         for name, serial in config.serial_configs().items():
             if not serial.port:
                 raise Invalid(f"missing key 'port' in [devices.{name}.serial]")
-
-
-def on_ports(config: DaemonConfig, ports: Mapping[str, str]) -> DaemonConfig:
-    """A copy with every serial device on the simulator's pty of its name (8N1: a pty cannot
-    hold parity, whatever a real device's framing) and each camera on its stream, if given."""
-    devices = dict(config.devices)
-    for name in config.serial_configs():
-        cfg = devices[name]
-        serial = dataclasses.replace(
-            cfg.serial, port=ports[port_key(config, name)], bytesize=8, parity="N", stopbits=1
-        )
-        devices[name] = dataclasses.replace(cfg, serial=serial)
-    cams = config.cameras
-    sources = {s: ports[camera_name(s)] for s in CAMERA_SIDES if camera_name(s) in ports}
-    moved = {s: dataclasses.replace(getattr(cams, s), source=v) for s, v in sources.items()}
-    cameras = dataclasses.replace(cams, **moved)
-    out = dataclasses.replace(config, devices=devices, cameras=cameras)
-    out.path = config.path  # not an __init__ field: replace does not carry it
-    return out
-
-
-def _apply_ports_file(
-    config: DaemonConfig, data: Mapping[str, Any], base_dir: Path
-) -> DaemonConfig:
-    assert config.rig.ports_file is not None
-    ports_path = Path(os.path.expandvars(os.path.expanduser(config.rig.ports_file)))
-    if not ports_path.is_absolute():
-        ports_path = base_dir / ports_path
-    try:
-        ports = json.loads(ports_path.read_text())
-    except FileNotFoundError:
-        raise Invalid(f"ports_file {ports_path} not found (is `graspd sim` running?)") from None
-    except (OSError, ValueError) as e:
-        raise Invalid(f"ports_file {ports_path} is not readable JSON: {e}") from None
-    if not isinstance(ports, dict):
-        raise Invalid(f"ports_file {ports_path} must hold a JSON object")
-    for key, dotted in _port_keys(config):
-        if given_in(data, *dotted):
-            where = ".".join(dotted[:-1])
-            raise Invalid(
-                f"key '{dotted[-1]}' in [{where}] is also given by the ports_file; remove one"
-            )
-        if not isinstance(ports.get(key), str):
-            raise Invalid(f"ports_file {ports_path} lacks a string '{key}'")
-    control = ports.get("control")
-    config.rig.sim_control = control if isinstance(control, str) else None
-    return on_ports(config, ports)
