@@ -1,8 +1,9 @@
 """What a trial randomises (everything the controller does not know) and the protocol.
 
-A scenario file (TOML, ``load_scenario``) overrides any of it: ``[ranges]`` and
-``[protocol]`` tables with the field names below, converted as strictly as the daemon's
-config (``server.tables``): unknown keys are refused, naming the key and the file.
+A scenario file (TOML, ``load_scenario``; the keys in ``scenarios/README.md``) overrides
+any of it: ``[ranges]``, ``[model]`` and ``[protocol]`` tables with the field names below,
+converted as strictly as the daemon's config (``server.tables``): unknown keys are refused,
+naming the key and the file.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import numpy as np
 from server.devices.arm.kinematics import ArmGeometry, in_workspace
 from server.sim.camera_model import Intrinsics
 from server.sim.head import HeadParams, Mounting, StandPlacement
-from server.sim.scene import SceneObject
+from server.sim.scene import GripperGeometry, SceneObject
 from server.tables import load
 
 Span = tuple[float, float]
@@ -67,6 +68,25 @@ class Ranges:
 
 
 @dataclass(frozen=True)
+class ModelErrors:
+    """± relative errors of what the controller is told against the rig as built, each
+    drawn per trial (uniform): the true jaws are off the nominal ones the arm driver and
+    GraspParams report (G_l 32 mm, G_w − opening 4 mm, jaw depth 18 mm). 0: exact."""
+
+    stripe_length_error: float = 0.0
+    """G_l: the stripes' length."""
+    stripe_spacing_error: float = 0.0
+    """G_w − opening: how much further apart the stripes' centres are than the jaws' faces."""
+    jaw_depth_error: float = 0.0
+    """How far the jaws reach below P."""
+
+    def __post_init__(self) -> None:
+        for name in ("stripe_length_error", "stripe_spacing_error", "jaw_depth_error"):
+            if not 0.0 <= getattr(self, name) < 0.5:
+                raise ValueError(f"{name} must be in [0, 0.5) (a relative ± error)")
+
+
+@dataclass(frozen=True)
 class ProtocolConfig:
     """The paper's protocol (docs/rig.md, "The experiment")."""
 
@@ -89,6 +109,7 @@ class ProtocolConfig:
 @dataclass(frozen=True)
 class Scenario:
     ranges: Ranges = field(default_factory=Ranges)
+    model: ModelErrors = field(default_factory=ModelErrors)
     protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
 
 
@@ -112,6 +133,8 @@ class TrialSpec:
     kin_error_scale: float
     gripper_start_mm: tuple[float, float, float]
     aim_error_deg: float
+    gripper: GripperGeometry = field(default_factory=GripperGeometry)
+    """The jaws as built (the controller is told the nominal ones)."""
 
     def scene_object(self) -> SceneObject:
         return SceneObject(position=np.array(self.object_base_mm, float))
@@ -125,8 +148,36 @@ def _pm(rng: np.random.Generator, half: float) -> float:
     return float(rng.uniform(-half, half))
 
 
-def sample_trial(index: int, seed: int, delta_range: Span, r: Ranges) -> TrialSpec:
+SCENARIO_TAG = 0x5CE7A210
+"""The scenario's own draws come from ``SeedSequence([SCENARIO_TAG, seed])``, a stream
+apart from ``default_rng(seed)`` here and from the rig's (``server.sim.task``): a key
+added to a scenario leaves every other draw of the trial where it was."""
+SCENARIO_COMPONENTS = ("model",)
+"""One child stream each, in this order (append only)."""
+
+
+def scenario_rngs(seed: int) -> dict[str, np.random.Generator]:
+    children = np.random.SeedSequence([SCENARIO_TAG, seed]).spawn(len(SCENARIO_COMPONENTS))
+    return {k: np.random.default_rng(c) for k, c in zip(SCENARIO_COMPONENTS, children, strict=True)}
+
+
+def true_gripper(m: ModelErrors, rng: np.random.Generator) -> GripperGeometry:
+    nominal = GripperGeometry()
+    if not (m.stripe_length_error or m.stripe_spacing_error or m.jaw_depth_error):
+        return nominal
+    e = rng.uniform(-1.0, 1.0, 3) * (
+        m.stripe_length_error,
+        m.stripe_spacing_error,
+        m.jaw_depth_error,
+    )
+    return nominal.off_nominal(float(e[0]), float(e[1]), float(e[2]))
+
+
+def sample_trial(
+    index: int, seed: int, delta_range: Span, r: Ranges, model: ModelErrors | None = None
+) -> TrialSpec:
     rng = np.random.default_rng(seed)
+    draws = scenario_rngs(seed)
 
     def intrinsics() -> Intrinsics:
         return Intrinsics(
@@ -181,6 +232,7 @@ def sample_trial(index: int, seed: int, delta_range: Span, r: Ranges) -> TrialSp
         kin_error_scale=_u(rng, r.kin_error_scale),
         gripper_start_mm=start,
         aim_error_deg=r.aim_error_deg,
+        gripper=true_gripper(model or ModelErrors(), draws["model"]),
     )
 
 
@@ -189,5 +241,6 @@ def trials(scenario: Scenario, per_range: int, seed: int) -> list[TrialSpec]:
     for k, dr in enumerate(scenario.protocol.delta_ranges_deg):
         for i in range(per_range):
             span = (float(dr[0]), float(dr[1]))
-            out.append(sample_trial(i, seed * 1_000_003 + k * 10_007 + i, span, scenario.ranges))
+            s = seed * 1_000_003 + k * 10_007 + i
+            out.append(sample_trial(i, s, span, scenario.ranges, scenario.model))
     return out

@@ -70,6 +70,7 @@ def make_rig(spec: TrialSpec, physics: str | None = None) -> SimRig:
         ptu_zero_rad=spec.ptu_zero_rad,
         kin_error_scale=spec.kin_error_scale,
         physics=physics,
+        gripper=spec.gripper,
     )
 
 

@@ -23,7 +23,7 @@ import numpy as np
 from server.sim.arm import GripperPose
 from server.sim.clock import SimClock
 from server.sim.motion import Axis, Move, Trapezoid
-from server.sim.scene import SceneObject
+from server.sim.scene import GripperGeometry, SceneObject
 
 PoseFn = Callable[[np.ndarray, float], GripperPose]
 """(joint positions, jaw opening) -> the true gripper pose."""
@@ -76,6 +76,9 @@ class Backend(ABC):
         self._gripper: tuple[list[Axis], Axis, PoseFn] | None = None
         self.objects: list[SceneObject] = []
         """objects[0] is the one to grasp; the rest are distractors."""
+        self.gripper_geometry = GripperGeometry()
+        """The jaws as built (what the renderer draws and the physics feels); set before the
+        first object is placed. The controller is told the nominal geometry, not this."""
 
     # -- joints ----------------------------------------------------------------------------
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from server.sim.scene import SceneObject
+from server.sim.scene import GripperGeometry, SceneObject
 
 ASSETS = Path(__file__).parent / "assets" / "graspd_rig"
 SCENE_XML = ASSETS / "scene.xml"
@@ -33,10 +33,22 @@ def _yaw_quat(yaw: float) -> list[float]:
     return [float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2))]
 
 
-def build(objects: list[SceneObject], scene: Path = SCENE_XML) -> Built:
+def _jaws(spec: mujoco.MjSpec, g: GripperGeometry) -> None:
+    """The jaws as built: inner faces at ±q as in gripper.xml, ``g``'s thickness and depth."""
+    for name, side in (("jaw_left", 1.0), ("jaw_right", -1.0)):
+        geom = spec.geom(name)
+        half_y, half_z = g.jaw_thickness_mm * MM / 2, g.jaw_height_mm * MM / 2
+        geom.size = [g.jaw_length_mm * MM / 2, half_y, half_z]
+        geom.pos = [0.0, side * half_y, -half_z]
+
+
+def build(
+    objects: list[SceneObject], scene: Path = SCENE_XML, gripper: GripperGeometry | None = None
+) -> Built:
     """The scene with a post under each raised object and each object a free body resting
-    on it (placed touching its support, upright at its yaw)."""
+    on it (placed touching its support, upright at its yaw); the jaws ``gripper``'s."""
     spec = mujoco.MjSpec.from_file(str(scene))
+    _jaws(spec, gripper or GripperGeometry())
     support = spec.find_default("support")
     world = spec.worldbody
     for i, obj in enumerate(objects):

@@ -94,7 +94,7 @@ class MujocoBackend(Backend):
             if old is None
             else (float(old.qpos[self._jaw_q[0]]), float(old.qpos[self._jaw_q[1]]))
         )
-        self._built = build(self.objects, self.scene)
+        self._built = build(self.objects, self.scene, self.gripper_geometry)
         m = self._built.model
         d = mujoco.MjData(m)
         self._data = d
@@ -285,6 +285,7 @@ class MujocoBackend(Backend):
         # from the axis (the arm's workspace); counted as 2 x in all.
         step = 2.0 * np.linalg.norm(np.diff(p, axis=0), axis=1)  # per segment
         lo, hi = REACH_MM
+        lo = np.minimum(lo, [0.0, 0.0, -self.gripper_geometry.jaw_height_mm])  # deeper jaws
         clear = np.ones(n, bool)
         for b, obj in zip(self._built.object_bodies, self.objects, strict=True):
             e = np.einsum("sji,sj->si", rot, self._data.xpos[b] / MM - p)  # in the gripper frame

@@ -32,7 +32,7 @@ from server.sim.head import HeadParams, aim_angles
 from server.sim.kinematic import KinematicBackend
 from server.sim.render import ImagingParams, Renderer
 from server.sim.render_worker import RenderWorker, RenderWorkerError
-from server.sim.scene import SceneObject
+from server.sim.scene import GripperGeometry, SceneObject
 from server.sim.task import (
     BumpPtu,
     DisplaceCarriage,
@@ -77,16 +77,19 @@ class SimRig:
         kin_error_scale: float = 1.0,
         render_process: bool = False,
         physics: str | None = None,
+        gripper: GripperGeometry | None = None,
     ) -> None:
         """``render_process``: the cameras' frames are rendered by a worker process
         (``render_worker``) from ``start`` to ``close``, not by the caller's threads.
         ``physics``: the world's backend, ``mujoco`` (contacts decide) or ``kinematic``
-        (nothing touches anything; a geometric hold rule); default ``DEFAULT_PHYSICS``."""
+        (nothing touches anything; a geometric hold rule); default ``DEFAULT_PHYSICS``.
+        ``gripper``: the jaws as built (default: nominal); the drivers still report nominal."""
         self.seed = seed
         self.seeds = component_seeds(seed)
         """Each component's seed, spawned from ``seed``."""
         self.clock = SimClock(time_scale)
         self.backend: Backend = make_backend(physics or DEFAULT_PHYSICS, self.clock)
+        self.backend.gripper_geometry = gripper or GripperGeometry()
         self.rng = np.random.default_rng(self.seeds["aim"])
         self.disturbance_rng = np.random.default_rng(self.seeds["disturbance"])
         zl_p, zl_t, zr_p, zr_t = ptu_zero_rad
@@ -99,7 +102,14 @@ class SimRig:
         )
         self.stand = IselEmulator(w, s["stand"], start_mm=stand_axes_mm)
         self.arm = MovemasterEmulator(w, s["arm"], kin_error_scale=kin_error_scale, unit="arm")
-        self.world = World(head or HeadParams(), w, self.ptu_left, self.ptu_right, self.stand)
+        self.world = World(
+            head or HeadParams(),
+            w,
+            self.ptu_left,
+            self.ptu_right,
+            self.stand,
+            gripper=w.gripper_geometry,
+        )
         self.backend.place(obj or SceneObject(position=np.array([300.0, 0.0, 40.0])))
         self.imaging = imaging or ImagingParams()
         self.camera_seeds = {side: s[f"camera_{side}"] for side in CAMERAS}

@@ -41,7 +41,19 @@ class GripperGeometry:
     jaw_length_mm: float = 34.0
     jaw_thickness_mm: float = 4.0
     jaw_height_mm: float = 18.0
-    """From the stripe (top edge) down to the jaw tip."""
+    """From the stripe (top edge) down to the jaw tip (the controller's jaw depth)."""
+
+    def off_nominal(self, length: float, spacing: float, depth: float) -> GripperGeometry:
+        """The jaws as built off these nominal ones by relative errors: stripes ``length``
+        longer, their centres further apart by ``spacing`` × (G_w − opening) (thicker jaws, each
+        stripe still covering its jaw's top edge), jaws ``depth`` deeper (0: as nominal)."""
+        return GripperGeometry(
+            stripe_length_mm=self.stripe_length_mm * (1 + length),
+            stripe_width_mm=self.stripe_width_mm * (1 + spacing),
+            jaw_length_mm=self.jaw_length_mm,
+            jaw_thickness_mm=self.jaw_thickness_mm * (1 + spacing),
+            jaw_height_mm=self.jaw_height_mm * (1 + depth),
+        )
 
 
 @dataclass
