@@ -33,7 +33,9 @@ def add_experiment_parser(sub: Subparsers[argparse.ArgumentParser], parents: lis
             default="all",
             help=f"comma-separated subset of {','.join(ALL)}, or all (default)",
         )
-        k.add_argument("--scenario", metavar="FILE", help="TOML overriding ranges and protocol")
+        k.add_argument(
+            "--scenario", metavar="FILE", help="a scenario (scenarios/*.toml; default: paper)"
+        )
         k.add_argument(
             "--gain",
             type=float,
@@ -159,6 +161,9 @@ def _sweep(
         "workers": args.workers,
         "scheduler": args.scheduler,
         "scenario": args.scenario,
+        # The scenario by name and as it ran (every key, the defaults included).
+        "scenario_name": Path(args.scenario).stem if args.scenario else "default",
+        "scenario_content": dataclasses.asdict(scenario),
     }
     out = SweepFile(Path(args.json), meta, digest, len(jobs)) if args.json else None
     for r in results:

@@ -1,9 +1,10 @@
 """What a trial randomises (everything the controller does not know) and the protocol.
 
-A scenario file (TOML, ``load_scenario``; the keys in ``scenarios/README.md``) overrides
-any of it: ``[ranges]``, ``[model]`` and ``[protocol]`` tables with the field names below,
-converted as strictly as the daemon's config (``server.tables``): unknown keys are refused,
-naming the key and the file.
+A scenario file (TOML, ``load_scenario``; every key in ``scenarios/README.md``) overrides
+any of it: ``[ranges]`` and ``[protocol]`` with the field names below, ``[start]``,
+``[scene]``, ``[imaging]``, ``[arm]`` and ``[model]`` with those of ``variation``,
+converted as strictly as the daemon's config (``server.tables``): unknown keys are
+refused, naming the key and the file.
 """
 
 from __future__ import annotations
@@ -15,8 +16,23 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from server.devices.arm.kinematics import ArmGeometry, in_workspace
+from server.experiments.variation import (
+    OBJECT_HEIGHT_MM,
+    ArmConfig,
+    Distractor,
+    ImagingConfig,
+    ModelErrors,
+    SceneConfig,
+    StartConfig,
+    draw_distractors,
+    draw_imaging,
+    draw_object,
+    draw_start_anywhere,
+    true_gripper,
+)
 from server.sim.camera_model import Intrinsics
 from server.sim.head import HeadParams, Mounting, StandPlacement
+from server.sim.render import ImagingParams
 from server.sim.scene import GripperGeometry, SceneObject
 from server.tables import load
 
@@ -68,25 +84,6 @@ class Ranges:
 
 
 @dataclass(frozen=True)
-class ModelErrors:
-    """± relative errors of what the controller is told against the rig as built, each
-    drawn per trial (uniform): the true jaws are off the nominal ones the arm driver and
-    GraspParams report (G_l 32 mm, G_w − opening 4 mm, jaw depth 18 mm). 0: exact."""
-
-    stripe_length_error: float = 0.0
-    """G_l: the stripes' length."""
-    stripe_spacing_error: float = 0.0
-    """G_w − opening: how much further apart the stripes' centres are than the jaws' faces."""
-    jaw_depth_error: float = 0.0
-    """How far the jaws reach below P."""
-
-    def __post_init__(self) -> None:
-        for name in ("stripe_length_error", "stripe_spacing_error", "jaw_depth_error"):
-            if not 0.0 <= getattr(self, name) < 0.5:
-                raise ValueError(f"{name} must be in [0, 0.5) (a relative ± error)")
-
-
-@dataclass(frozen=True)
 class ProtocolConfig:
     """The paper's protocol (docs/rig.md, "The experiment")."""
 
@@ -104,11 +101,22 @@ class ProtocolConfig:
     """Disturbance runs: applied as this repetition's move goes out, so the next look sees
     the changed rig (1: after the first look; our methods need about 3.5 repetitions, so
     later ones would often fall in the blind ballistic grasp instead of the approach)."""
+    disturb_at: tuple[int, int] | None = None
+    """[min, max]: the repetition drawn per trial instead (a disturbance that would fall
+    after the loop stopped does not strike: the trial's JSON says where one did)."""
+
+    def __post_init__(self) -> None:
+        if self.disturb_at is not None and not 1 <= self.disturb_at[0] <= self.disturb_at[1]:
+            raise ValueError("disturb_at must be [min, max] with 1 <= min <= max")
 
 
 @dataclass(frozen=True)
 class Scenario:
     ranges: Ranges = field(default_factory=Ranges)
+    start: StartConfig = field(default_factory=StartConfig)
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    imaging: ImagingConfig = field(default_factory=ImagingConfig)
+    arm: ArmConfig = field(default_factory=ArmConfig)
     model: ModelErrors = field(default_factory=ModelErrors)
     protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
 
@@ -135,9 +143,26 @@ class TrialSpec:
     aim_error_deg: float
     gripper: GripperGeometry = field(default_factory=GripperGeometry)
     """The jaws as built (the controller is told the nominal ones)."""
+    object_shape: str = "cylinder"
+    object_diameter_mm: float = 15.0
+    object_yaw_rad: float = 0.0
+    distractors: tuple[Distractor, ...] = ()
+    imaging: ImagingParams = field(default_factory=ImagingParams)
+    repeatability_mm: float = 0.0
+    backlash_deg: float = 0.0
+    disturb_at: int | None = None
+    """The repetition a disturbance strikes (None: the protocol's)."""
 
     def scene_object(self) -> SceneObject:
-        return SceneObject(position=np.array(self.object_base_mm, float))
+        d = self.object_diameter_mm
+        return SceneObject(
+            position=np.array(self.object_base_mm, float),
+            shape=self.object_shape,
+            diameter_mm=d,
+            height_mm=OBJECT_HEIGHT_MM,
+            size_mm=(d, d, OBJECT_HEIGHT_MM),
+            yaw_rad=self.object_yaw_rad,
+        )
 
 
 def _u(rng: np.random.Generator, span: Span) -> float:
@@ -152,7 +177,7 @@ SCENARIO_TAG = 0x5CE7A210
 """The scenario's own draws come from ``SeedSequence([SCENARIO_TAG, seed])``, a stream
 apart from ``default_rng(seed)`` here and from the rig's (``server.sim.task``): a key
 added to a scenario leaves every other draw of the trial where it was."""
-SCENARIO_COMPONENTS = ("model",)
+SCENARIO_COMPONENTS = ("model", "object", "distractors", "start", "imaging", "protocol")
 """One child stream each, in this order (append only)."""
 
 
@@ -161,21 +186,10 @@ def scenario_rngs(seed: int) -> dict[str, np.random.Generator]:
     return {k: np.random.default_rng(c) for k, c in zip(SCENARIO_COMPONENTS, children, strict=True)}
 
 
-def true_gripper(m: ModelErrors, rng: np.random.Generator) -> GripperGeometry:
-    nominal = GripperGeometry()
-    if not (m.stripe_length_error or m.stripe_spacing_error or m.jaw_depth_error):
-        return nominal
-    e = rng.uniform(-1.0, 1.0, 3) * (
-        m.stripe_length_error,
-        m.stripe_spacing_error,
-        m.jaw_depth_error,
-    )
-    return nominal.off_nominal(float(e[0]), float(e[1]), float(e[2]))
-
-
 def sample_trial(
-    index: int, seed: int, delta_range: Span, r: Ranges, model: ModelErrors | None = None
+    index: int, seed: int, delta_range: Span, r: Ranges, scenario: Scenario | None = None
 ) -> TrialSpec:
+    sc = scenario or Scenario(ranges=r)
     rng = np.random.default_rng(seed)
     draws = scenario_rngs(seed)
 
@@ -220,6 +234,17 @@ def sample_trial(
         )
         if in_workspace(geom, (*start, 0.0, 0.0))[0]:
             break
+    shape, diameter, yaw = draw_object(sc.scene, draws["object"])
+    half = diameter / 2 if shape == "cylinder" else diameter / math.sqrt(2)
+    others = draw_distractors(sc.scene, draws["distractors"], np.array(obj[:2]), half)
+    if sc.start.gripper == "anywhere":
+        tops = [(np.array(obj[:2]), half, obj[2] + OBJECT_HEIGHT_MM)]
+        tops += [(np.array([d.x_mm, d.y_mm]), d.size_mm / 2, d.height_mm) for d in others]
+        start = draw_start_anywhere(draws["start"], tops) or start
+    disturb_at = None
+    if sc.protocol.disturb_at is not None:
+        lo, hi = sc.protocol.disturb_at
+        disturb_at = int(draws["protocol"].integers(lo, hi + 1))
     return TrialSpec(
         index=index,
         seed=seed,
@@ -231,8 +256,16 @@ def sample_trial(
         object_base_mm=obj,
         kin_error_scale=_u(rng, r.kin_error_scale),
         gripper_start_mm=start,
-        aim_error_deg=r.aim_error_deg,
-        gripper=true_gripper(model or ModelErrors(), draws["model"]),
+        aim_error_deg=r.aim_error_deg if sc.start.aimed else sc.start.head_offset_deg,
+        gripper=true_gripper(sc.model, draws["model"]),
+        object_shape=shape,
+        object_diameter_mm=diameter,
+        object_yaw_rad=yaw,
+        distractors=others,
+        imaging=draw_imaging(sc.imaging, draws["imaging"]),
+        repeatability_mm=sc.arm.repeatability_mm,
+        backlash_deg=sc.arm.backlash_deg,
+        disturb_at=disturb_at,
     )
 
 
@@ -242,5 +275,5 @@ def trials(scenario: Scenario, per_range: int, seed: int) -> list[TrialSpec]:
         for i in range(per_range):
             span = (float(dr[0]), float(dr[1]))
             s = seed * 1_000_003 + k * 10_007 + i
-            out.append(sample_trial(i, s, span, scenario.ranges, scenario.model))
+            out.append(sample_trial(i, s, span, scenario.ranges, scenario))
     return out

@@ -50,9 +50,11 @@ class TrialResult:
     repetitions: int
     wall_s: float
     curve: list[list[float]] = field(default_factory=list)
+    """Per repetition, the true per-axis distance |reference − P| (x, y, z), mm."""
     gain: float | None = None
     """K of eq 8 the trial ran with (K_x = K_y = K_z), so that every table can say it."""
-    """Per repetition, the true per-axis distance |reference − P| (x, y, z), mm."""
+    disturbed_at: int | None = None
+    """The repetition a disturbance struck (None: none did, or none was asked for)."""
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -71,6 +73,10 @@ def make_rig(spec: TrialSpec, physics: str | None = None) -> SimRig:
         kin_error_scale=spec.kin_error_scale,
         physics=physics,
         gripper=spec.gripper,
+        imaging=spec.imaging,
+        repeatability_mm=spec.repeatability_mm,
+        backlash_deg=spec.backlash_deg,
+        distractors=[d.scene_object() for d in spec.distractors],
     )
 
 
@@ -151,6 +157,8 @@ async def _run_trial(
     ctl.install()
     curve: list[list[float]] = []
     at_loop_end: dict[str, Truth] = {}
+    strike = spec.disturb_at or protocol.disturb_at_repetition
+    struck: list[int] = []
 
     def scorer(kind: str, data: dict[str, Any]) -> None:
         if kind == "grasp_repetition":
@@ -161,9 +169,10 @@ async def _run_trial(
             at_loop_end["truth"] = truth
             # In the middle of the approach: never once the loop has stopped (the grasp that
             # follows is blind by design, as in the paper).
-            mid = data["repetition"] == protocol.disturb_at_repetition and not data["reached"]
+            mid = data["repetition"] == strike and not data["reached"]
             if disturbance and mid:
                 rig.disturb(disturbance)
+                struck.append(strike)
         elif kind == "grasp_ballistic":
             at_loop_end["truth"] = rig.truth()
 
@@ -208,4 +217,5 @@ async def _run_trial(
         wall_s=time.monotonic() - t0,
         curve=curve,
         gain=k_x,
+        disturbed_at=struck[0] if struck else None,
     )

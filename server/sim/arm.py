@@ -24,7 +24,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from server.devices.arm.kinematics import ArmGeometry, fk
+from server.devices.arm.kinematics import ArmGeometry, fk, ik
 
 ENCODER_COUNTS_PER_REV = 900
 ENCODER_STEP_RAD = 2 * math.pi / ENCODER_COUNTS_PER_REV  # 0.4°
@@ -104,6 +104,12 @@ class ArmTruth:
         self.zero_offsets = np.array(self.errors.zero_offsets_rad)
         self.quantising = quantise
         self.step_rad = step_rad
+        self.play_rad = np.zeros(5)
+        """Where this move's servo settling and gear backlash leave each true joint off its
+        encoder count (``ArmPlay``); the encoders, and so WH, do not see it."""
+
+    def true_joints(self, encoder_joints: np.ndarray) -> np.ndarray:
+        return np.asarray(encoder_joints, dtype=float) + self.zero_offsets + self.play_rad
 
     def quantise(self, joints: np.ndarray) -> np.ndarray:
         """The angles of the nearest encoder counts (unchanged when not quantising)."""
@@ -115,9 +121,6 @@ class ArmTruth:
     def reported_pose(self, encoder_joints: np.ndarray) -> np.ndarray:
         """What WH says: the nominal FK of the counts the encoders read."""
         return fk(self.nominal, self.quantise(encoder_joints))
-
-    def true_joints(self, encoder_joints: np.ndarray) -> np.ndarray:
-        return np.asarray(encoder_joints, dtype=float) + self.zero_offsets
 
     def true_pose(self, encoder_joints: np.ndarray) -> np.ndarray:
         return fk(self.true_geometry, self.true_joints(encoder_joints))
@@ -132,6 +135,50 @@ class ArmTruth:
             roll=float(pose[4]),
             opening_mm=float(opening_mm),
         )
+
+
+class ArmPlay:
+    """Repeatability and backlash: each move lands P off where its counts say.
+
+    Repeatability: P lands within a ball of ``repeatability_mm`` round the commanded point,
+    drawn per move (through the nominal IK: the joint offsets that move P so far).
+    Backlash: each joint's output lags its encoder by half ``backlash_deg`` against the way
+    it last moved (the gears take up their play in the direction of motion).
+    """
+
+    def __init__(
+        self,
+        geometry: ArmGeometry,
+        repeatability_mm: float = 0.0,
+        backlash_deg: float = 0.0,
+        seed: int | np.random.SeedSequence | None = None,
+    ) -> None:
+        self.geometry = geometry
+        self.repeatability_mm = repeatability_mm
+        self.backlash_rad = math.radians(backlash_deg)
+        self.rng = np.random.default_rng(seed)
+        self.direction = np.ones(5)
+        """The way each joint last moved (+1 after homing)."""
+
+    @property
+    def active(self) -> bool:
+        return self.repeatability_mm > 0 or self.backlash_rad > 0
+
+    def offsets(self, start: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """The true joints' offsets from their counts for a move ``start`` → ``target``."""
+        moved = np.abs(target - start) > 1e-12
+        self.direction = np.where(moved, np.sign(target - start), self.direction)
+        out = -self.direction * self.backlash_rad / 2
+        if self.repeatability_mm > 0:
+            v = self.rng.normal(size=3)
+            r = self.repeatability_mm * self.rng.random() ** (1 / 3)  # uniform in the ball
+            d = v / max(float(np.linalg.norm(v)), 1e-12) * r
+            x, y, z, pitch, roll = (float(v) for v in fk(self.geometry, target))
+            off = ik(self.geometry, x + d[0], y + d[1], z + d[2], pitch, roll)
+            there = ik(self.geometry, x, y, z, pitch, roll)
+            if off is not None and there is not None:
+                out = out + (off - there)
+        return np.asarray(out)
 
 
 def positioning_resolution(

@@ -69,6 +69,8 @@ class ImagingParams:
     """Relative light loss at the image corners."""
     gradient: tuple[float, float] = (0.12, -0.08)
     """Lamp gradient across the image (x, y), relative."""
+    light: float = 1.0
+    """Overall gain of the lamps (table and objects alike)."""
 
 
 def _subdivide(poly: np.ndarray, n: int) -> np.ndarray:
@@ -108,7 +110,8 @@ class Renderer:
         ys, xs = np.mgrid[0:height, 0:width].astype(np.float32)
         nx, ny = (xs - width / 2) / (width / 2), (ys - height / 2) / (height / 2)
         gx, gy = imaging.gradient
-        gain = (1.0 - imaging.vignetting * (nx * nx + ny * ny) / 2 + gx * nx + gy * ny).clip(0, 2)
+        gain = 1.0 - imaging.vignetting * (nx * nx + ny * ny) / 2 + gx * nx + gy * ny
+        gain = (gain * imaging.light).clip(0, 2)
         # uint8 gain in 1/128 units: cv2.multiply with scale keeps the whole pass in C.
         self._gain = np.clip(gain * 128, 0, 255).astype(np.uint8)
         noise_img = rng.normal(0.0, 2.0, (height, width)).astype(np.float32)

@@ -21,7 +21,9 @@ from typing import Any
 import numpy as np
 
 from server.devices import names
+from server.devices.arm.kinematics import ArmGeometry
 from server.devices.camera.frame import CCIR_SIZE
+from server.sim.arm import ArmPlay
 from server.sim.backend import Backend
 from server.sim.clock import SimClock
 from server.sim.emulators.isel import IselEmulator
@@ -78,12 +80,17 @@ class SimRig:
         render_process: bool = False,
         physics: str | None = None,
         gripper: GripperGeometry | None = None,
+        repeatability_mm: float = 0.0,
+        backlash_deg: float = 0.0,
+        distractors: list[SceneObject] | None = None,
     ) -> None:
         """``render_process``: the cameras' frames are rendered by a worker process
         (``render_worker``) from ``start`` to ``close``, not by the caller's threads.
         ``physics``: the world's backend, ``mujoco`` (contacts decide) or ``kinematic``
         (nothing touches anything; a geometric hold rule); default ``DEFAULT_PHYSICS``.
-        ``gripper``: the jaws as built (default: nominal); the drivers still report nominal."""
+        ``gripper``: the jaws as built (default: nominal); the drivers still report nominal.
+        ``repeatability_mm``, ``backlash_deg``: how far each arm move lands off (``ArmPlay``).
+        ``distractors``: more objects on the table besides ``obj``."""
         self.seed = seed
         self.seeds = component_seeds(seed)
         """Each component's seed, spawned from ``seed``."""
@@ -101,7 +108,10 @@ class SimRig:
             w, s["ptu_right"], pan_zero_rad=zr_p, tilt_zero_rad=zr_t, unit="ptu_right"
         )
         self.stand = IselEmulator(w, s["stand"], start_mm=stand_axes_mm)
-        self.arm = MovemasterEmulator(w, s["arm"], kin_error_scale=kin_error_scale, unit="arm")
+        play = ArmPlay(ArmGeometry(), repeatability_mm, backlash_deg, s["arm_play"])
+        self.arm = MovemasterEmulator(
+            w, s["arm"], kin_error_scale=kin_error_scale, unit="arm", play=play
+        )
         self.world = World(
             head or HeadParams(),
             w,
@@ -111,6 +121,8 @@ class SimRig:
             gripper=w.gripper_geometry,
         )
         self.backend.place(obj or SceneObject(position=np.array([300.0, 0.0, 40.0])))
+        for d in distractors or []:
+            self.backend.add(d)
         self.imaging = imaging or ImagingParams()
         self.camera_seeds = {side: s[f"camera_{side}"] for side in CAMERAS}
         """Each camera's renderer seed (its table texture and noise), wherever it renders."""
@@ -224,8 +236,9 @@ class SimRig:
         elif isinstance(d, BumpPtu):
             self.bump_ptu(d.side, d.pan_deg, d.tilt_deg)
         else:
-            assert isinstance(d, MoveObject)
-            self.place_object(d.x, d.y, d.z)
+            assert isinstance(d, MoveObject)  # the same object, somewhere else
+            moved = replace(self.backend.objects[0], position=np.array([d.x, d.y, d.z], float))
+            self.backend.place(moved)
         return d
 
     def set_fault(

@@ -24,6 +24,7 @@ COMPONENTS = (
     "camera_right",
     "disturbance",
     "world",
+    "arm_play",
 )
 """Components that draw random numbers; the order fixes each one's stream (append only)."""
 

@@ -55,7 +55,7 @@ from server.devices.arm.kinematics import (
     in_workspace,
     joints_within_limits,
 )
-from server.sim.arm import ArmTruth, GripperPose
+from server.sim.arm import ArmPlay, ArmTruth, GripperPose
 from server.sim.backend import Backend
 from server.sim.clock import SimClock
 from server.sim.emulators import movemaster_protocol as proto
@@ -83,12 +83,15 @@ class MovemasterEmulator(SerialEmulator):
         kin_error_scale: float = 1.0,
         quantise: bool = True,
         unit: str | None = None,
+        play: ArmPlay | None = None,
     ) -> None:
         link_seed, arm_seed = _seeds(seed)
         super().__init__(world, link_seed, unit)
         self.geometry = geometry if geometry is not None else ArmGeometry()
         self.workspace = Workspace()
         self.truth = ArmTruth(self.geometry, arm_seed, kin_error_scale, quantise)
+        self.play = play
+        """Repeatability and backlash (None: every move lands where its counts say)."""
         home = ik(self.geometry, *HOME_POSE_MM, 0.0, 0.0)
         assert home is not None, "home pose must be reachable"
         self.home_joints = self.truth.quantise(home)
@@ -251,6 +254,8 @@ class MovemasterEmulator(SerialEmulator):
             if d > 0:
                 v = float(d) / t
                 moves.append(Move(axis, float(goal), v, v / RAMP_S))
+        if self.play is not None and self.play.active:
+            self.truth.play_rad = self.play.offsets(start, np.asarray(target, float))
         self.world.move(moves)
         # The ramps make every joint's trapezoid the same shape (see RAMP_S).
         self.last_motion_s = t + RAMP_S if t >= RAMP_S else 2 * math.sqrt(t * RAMP_S)
