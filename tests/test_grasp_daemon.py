@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import math
 import time
 
 import pytest
@@ -144,3 +145,27 @@ async def test_an_object_outside_the_views_is_found_and_grasped(daemon, where) -
     truth = sup.rig.truth().objects[0]
     assert truth.held  # the object that was out of view, by the simulator's truth
     assert truth.base_mm[:2] == pytest.approx(list(where), abs=5.0)
+
+
+async def test_a_grasp_that_closes_on_nothing_fails(daemon) -> None:
+    """The object taken away from under the descending jaws (40 mm to the side, clear of
+    them; not outward: from the cameras beyond it that looks much like a lift): no image
+    shows it lifted (the closed jaws' stripes, merged into one oblong blob where it would
+    be, are no object), so the grasp fails."""
+    sup, ctl = daemon
+    assert sup.rig is not None
+    rig = sup.rig
+
+    def take_away(kind: str, data: dict) -> None:
+        if kind == "grasp_ballistic":
+            x, y, z = rig.truth().objects[0].base_mm
+            r = math.hypot(x, y)
+            rig.place_object(x - 40 * y / r, y + 40 * x / r, z)
+
+    ctl.subscribe(take_away)
+    record = ctl.start_grasp("lsq")
+    await asyncio.wait_for(ctl.wait(record.id), 60)
+    assert record.outcome == Outcome.FAILED, record.reason
+    assert "not held after the lift" in (record.reason or "")
+    truth = rig.truth().target
+    assert truth is not None and not truth.held

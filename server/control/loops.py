@@ -257,6 +257,14 @@ class SearchMemory:
         self.last_seen_mm = None
 
 
+def _blob_near(blobs: list[Any], point: np.ndarray, radius: float, lo: float, hi: float) -> bool:
+    """A blob of area in [lo, hi] with its centroid within ``radius`` of ``point``."""
+    return any(
+        lo <= b.area <= hi and float(np.hypot(*(np.asarray(b.centroid) - point))) < radius
+        for b in blobs
+    )
+
+
 def make_estimator(method: str, stripe_length_mm: float = 32.0) -> Estimator:
     """The estimate by name: ours (paper, lsq, adaptive) or the Broyden baseline."""
     if method == "broyden":
@@ -500,24 +508,36 @@ class GraspLoop:
         await self.rig.arm.close_jaw()
         await self._move_to(plan.lift)
         after = await look(self.rig, time.monotonic(), self.features)
-        # Held: in both images a bright blob sits where the lift carried the object. (Held
-        # between the jaws it may merge with the stripes; left behind, only the stripes are
-        # near that point, a stripe's half-spacing away.)
+        # Held: a bright blob sits where the lift carried the object, in one image at least,
+        # and in neither is it still where it stood. (Held between the jaws it may merge with
+        # the stripes, or in one view with something bright behind it, which moves the
+        # blob's centroid; left behind, only the stripes are near that point, a stripe's
+        # half-spacing away, and the object's own blob is where it was.)
         lift_img = jac @ (plan.lift - plan.grasp)
+        held, behind, unseen = [], [], []
         for k, s in enumerate(SIDES):
             obj_before = feats[s].obj
             if obj_before is None:
                 continue
-            target = obj_before.o + lift_img[2 * k : 2 * k + 2]
             g = feats[s].gripper
             radius = 0.3 * (g.g_w if g is not None else 40.0)
             g_after = after[s].gripper
             stripes = {b.label for b in g_after.stripes} if g_after is not None else set()
-            near = [
-                b for b in after[s].blobs
-                if b.label not in stripes
-                and b.area >= 0.4 * obj_before.area
-                and float(np.hypot(b.centroid[0] - target[0], b.centroid[1] - target[1])) < radius
-            ]  # fmt: skip
-            if not near:
-                raise GraspError(Outcome.FAILED, f"the object was not held after the lift ({s})")
+            # As find_object has it: no stripe, nothing oblong (jaws closed on nothing merge
+            # their stripes into one oblong blob right where a lifted object would be).
+            elongated = self.features.stripe_min_elongation
+            others = [
+                b for b in after[s].blobs if b.label not in stripes and b.elongation < elongated
+            ]
+            lifted = obj_before.o + lift_img[2 * k : 2 * k + 2]
+            if _blob_near(others, lifted, radius, obj_before.area * 0.4, np.inf):
+                held.append(s)
+            elif _blob_near(
+                others, obj_before.o, radius, obj_before.area * 0.4, obj_before.area * 2.5
+            ):
+                behind.append(s)
+            else:
+                unseen.append(s)
+        if behind or (unseen and not held):
+            sides = " and ".join(behind or unseen)
+            raise GraspError(Outcome.FAILED, f"the object was not held after the lift ({sides})")
