@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -14,6 +15,7 @@ from rig_support import fast_config
 from scenario_support import measure_stripes
 from test_movemaster_emulator import Client
 
+from server.cli import main
 from server.composition import rig_factory
 from server.control.loops import make_estimator
 from server.daemon.control import ControlService
@@ -328,3 +330,18 @@ def _grey_at(rig: SimRig, point: np.ndarray) -> float:
     img, _ = rig.renderers["left"].render(cam, rig.world.solids(), noise=False)
     u, v = np.round(cam.project(point[None])[0]).astype(int)
     return float(img[v - 1 : v + 2, u - 1 : u + 2].mean())
+
+
+def test_the_json_names_the_scenario_and_holds_every_key(tmp_path: Path) -> None:
+    out = tmp_path / "d.json"
+    code = main(
+        ["experiment", "disturbance", "--scenario", str(SCENARIOS / "hard.toml"),
+         "--trials-per-range", "1", "--method", "lsq", "--kinds", "ptu_bumped",
+         "--json", str(out)]
+    )  # fmt: skip
+    assert code == 0
+    meta = json.loads(out.read_text())["meta"]
+    assert meta["scenario_name"] == "hard"
+    content = meta["scenario_content"]
+    assert content["start"] == {"aimed": False, "gripper": "anywhere", "head_offset_deg": 20.0}
+    assert content["ranges"]["aim_error_deg"] == 3.0  # the defaults it ran with, too

@@ -48,7 +48,8 @@ def build(
     """The scene with a post under each raised object and each object a free body resting
     on it (placed touching its support, upright at its yaw); the jaws ``gripper``'s."""
     spec = mujoco.MjSpec.from_file(str(scene))
-    _jaws(spec, gripper or GripperGeometry())
+    if gripper is not None and gripper != GripperGeometry():  # the XML's own numbers, exactly
+        _jaws(spec, gripper)
     support = spec.find_default("support")
     world = spec.worldbody
     for i, obj in enumerate(objects):
