@@ -184,3 +184,21 @@ async def test_a_box_knocked_off_its_post_is_drawn_where_mujoco_has_it() -> None
     corners = box_corners(pose.base_mm + pose.rotation[:, 2] * 12.0, pose.rotation,
                           np.array([8.0, 8.0, 12.0]))  # fmt: skip
     assert_drawn_at(r, corners)
+
+
+def test_a_world_that_never_comes_to_rest_costs_one_rest_wait_not_one_per_look(
+    monkeypatch,
+) -> None:
+    """An object wedged against the still gripper never quite stops: the first look runs
+    the world on for REST_MAX_S, later looks take it as it is (device time stays)."""
+    from server.sim import physics
+
+    r = rig()
+    backend = r.backend
+    assert isinstance(backend, physics.MujocoBackend)
+    r.initialize()
+    monkeypatch.setattr(physics.MujocoBackend, "_at_rest", lambda self: False)
+    backend._asleep = False
+    t0 = backend.now()
+    assert t0 >= physics.REST_MAX_S - 0.1  # it waited once, as long as it may
+    assert backend.now() == t0 and backend.now() == t0

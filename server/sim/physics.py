@@ -251,6 +251,10 @@ class MujocoBackend(Backend):
         seg = POSE_EVERY * (self._built.model.opt.timestep if self._built else 0.002)
         while not self._asleep and self.t < end:
             self.advance(3 * seg)
+        # Not at rest after REST_MAX_S (an object wedged against the still gripper, or
+        # rocking on an edge, never quite stops): taken as it is. Otherwise every look would
+        # run another REST_MAX_S of contacts, and the rig would stop answering for seconds.
+        self._asleep = True
 
     def _at_rest(self) -> bool:
         d = self._data
