@@ -9,7 +9,7 @@ from __future__ import annotations
 import asyncio
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -27,6 +27,9 @@ from server.sim.oracle import OracleEstimator
 from server.sim.rig import SimRig
 from server.sim.task import DISTURBANCES
 from server.sim.truth import Truth
+
+TRIAL_REPLY_TIMEOUT_S = 15.0
+"""A device's reply timeout in a trial (wall seconds; the hardware's is 2 s)."""
 
 __all__ = ["DISTURBANCES", "TrialResult", "make_rig", "reference_point", "run_trial"]
 
@@ -139,6 +142,14 @@ async def _run_trial(
     # Frames when the loop looks, not at 25 per wall second: a trial, its frames' noise
     # included, is then a function of its seed (CameraConfig.on_demand).
     cfg.cameras.left.on_demand = cfg.cameras.right.on_demand = True
+    # Device time stands still, so a reply is late only by the wall time the simulator's
+    # work takes, which a loaded machine stretches past the hardware's 2 s: a hang detector
+    # only, loose enough that the load cannot decide a trial.
+    for name, dev in cfg.devices.items():
+        if hasattr(dev, "timeout_s"):
+            cfg.devices[name] = replace(dev, timeout_s=max(dev.timeout_s, TRIAL_REPLY_TIMEOUT_S))
+    for cam in (cfg.cameras.left, cfg.cameras.right):
+        cam.frame_timeout_s = max(cam.frame_timeout_s, TRIAL_REPLY_TIMEOUT_S)
     ours = method in ("lsq", "adaptive", "oracle")
     k_x, k_y, k_z = protocol.gains_ours if ours else protocol.gains
     cfg.control = ControlConfig(
@@ -151,6 +162,7 @@ async def _run_trial(
         d_x_mm=protocol.d_x_mm,
         tolerance_mm=protocol.tolerance_mm,
         max_repetitions=protocol.max_repetitions,
+        watchdog_stall_s=3 * TRIAL_REPLY_TIMEOUT_S,
     )
     sup = Supervisor(cfg, build=rig_factory(rig))
     ctl = ControlService(sup)
