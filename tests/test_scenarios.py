@@ -345,3 +345,14 @@ def test_the_json_names_the_scenario_and_holds_every_key(tmp_path: Path) -> None
     content = meta["scenario_content"]
     assert content["start"] == {"aimed": False, "gripper": "anywhere", "head_offset_deg": 20.0}
     assert content["ranges"]["aim_error_deg"] == 3.0  # the defaults it ran with, too
+
+
+def test_the_moved_object_disturbance_keeps_the_trials_object(tmp_path: Path) -> None:
+    sc = _with('[scene]\nshapes = ["box"]\nobject_diameter_mm = [18.0, 18.0]\n', tmp_path)
+    rig = _rig(trials(sc, 1, 3)[0])
+    before = rig.truth().objects[0]
+    rig.disturb("object_moved")
+    after = rig.truth().objects[0]
+    assert after.shape == "box" and rig.backend.objects[0].size_mm[0] == 18.0
+    moved = np.subtract(after.base_mm[:2], before.base_mm[:2])
+    assert float(np.hypot(*moved)) == pytest.approx(15.0, abs=0.5)
