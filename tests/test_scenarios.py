@@ -253,7 +253,7 @@ def test_disturb_at_is_drawn_per_trial_and_strikes_there(tmp_path: Path) -> None
     specs = trials(sc, 6, 2)
     assert {s.disturb_at for s in specs} == {1, 2, 3}
     spec = next(s for s in specs if s.disturb_at == 2)
-    r = asyncio.run(run_trial(spec, "paper", sc.protocol, "stand_moved"))
+    r = asyncio.run(run_trial(spec, "paper", sc.protocol, "stand_moved", gain=0.9))
     assert r.disturbed_at == 2 and r.repetitions > 2, r
 
 
@@ -306,7 +306,7 @@ def test_hard_trials_are_a_function_of_their_seed() -> None:
     def run() -> list[dict]:
         out = []
         for spec in specs:
-            r = asyncio.run(run_trial(spec, "lsq", sc.protocol, "ptu_bumped")).as_dict()
+            r = asyncio.run(run_trial(spec, "lsq", sc.protocol, "ptu_bumped", gain=0.9)).as_dict()
             r.pop("wall_s")
             out.append(r)
         return out

@@ -45,8 +45,23 @@ class GraspParams:
     """G_w during the approach (the paper's maximum opening)."""
     jaw_depth_mm: float = 18.0
     """How far the jaws reach below P (a fact of the gripper, like G_l)."""
+    keep_clear_mm: float = 35.0
+    """Horizontal distance from O within which the approach does not bring the jaws' bottom
+    below O + ``top_clearance_mm``: half a jaw (17 mm) and half a wide object (12 mm) with a
+    margin, and short of D_x, so the reference point itself lies outside."""
+    top_clearance_mm: float = 10.0
+    """O is the object's image centroid; its top is up to ~5 mm above it (a 10 mm cylinder)."""
     clearance_mm: float = 30.0
     """Height above the object for the move over it."""
+    straddle_margin_mm: float = 3.0
+    """Room each side between the object's estimated width and an open jaw's inner face,
+    beyond the approach's tolerance, for the rise and the move over the object to be one
+    move: the open jaws then pass either side of it. In the MuJoCo world (docs/physics.md)
+    the one move first touched a cylinder at 2 mm less room than that; with less room the
+    arm rises first, then moves over."""
+    revisit_mm: float = 0.5
+    """An approach pose this close to an earlier one counts as the same: the loop is cycling
+    (the arm, up to ~3.5 mm a count, cannot land nearer), and grasps from the best of them."""
     grasp_margin_mm: float = 8.0
     """Opening beyond the object's estimated size before closing."""
     lift_mm: float = 50.0
@@ -86,13 +101,38 @@ def approach_step(displacement: np.ndarray, arm_xyz: np.ndarray, params: GraspPa
     n = float(np.linalg.norm(cmd))
     if n > params.max_step_mm:
         cmd = cmd * (params.max_step_mm / n)
+    # Over the object (its point within keep_clear_mm horizontally, at the start or the end
+    # of the move), descend no lower than where the jaws' bottom clears it: a gripper that
+    # starts above the object would otherwise land a jaw on its top on the way down.
+    ends = (displacement[:2], displacement[:2] - cmd[:2])
+    if min(float(np.linalg.norm(e)) for e in ends) < params.keep_clear_mm:
+        floor = float(displacement[2]) + params.jaw_depth_mm + params.top_clearance_mm
+        cmd[2] = max(float(cmd[2]), min(0.0, floor))
     # Never ask for P below the table clearance: a wrong estimate stops at the floor.
     cmd[2] = max(float(cmd[2]), params.z_min_mm - float(arm_xyz[2]))
     return Step(error, cmd, reached)
 
 
+def cycling_at_best(
+    visits: list[tuple[np.ndarray, float]], xyz: np.ndarray, error_mm: float, revisit_mm: float
+) -> bool:
+    """Whether the approach should stop here, short of the tolerance: the arm is back where
+    it has been (or did not move), so its resolution cannot do better than the poses it has
+    cycled through since, and this pose's estimated error (the largest axis) is, to within
+    ``revisit_mm``, the least of theirs. ``visits``: (arm pose, estimated error) of the
+    earlier repetitions, in order."""
+    back = [i for i, (v, _) in enumerate(visits) if float(np.linalg.norm(xyz - v)) <= revisit_mm]
+    if not back:
+        return False
+    return error_mm <= min(e for _, e in visits[back[0] :]) + revisit_mm
+
+
 @dataclass(frozen=True)
 class BallisticPlan:
+    rise: np.ndarray | None
+    """P straight above the start, reached first when the open jaws could not pass either
+    side of the object on the way over it; None: one move to ``above`` (0.42 s, not 0.77 s,
+    at the default rig's speed)."""
     above: np.ndarray
     """P right over the object, with clearance."""
     grasp: np.ndarray
@@ -105,12 +145,17 @@ class BallisticPlan:
 def ballistic_plan(
     arm_xyz: np.ndarray, displacement: np.ndarray, object_size_mm: float | None, params: GraspParams
 ) -> BallisticPlan:
-    """The open-loop grasp (the paper's section 6): over the object, down, open, close, lift."""
+    """The open-loop grasp (the paper's section 6): over the object, down, open, close, lift.
+    The paper rises, then moves over; where the open jaws straddle the object both are one."""
     o = arm_xyz + displacement
     above = np.array([o[0], o[1], max(o[2] + params.clearance_mm, arm_xyz[2])])
     z = max(o[2] + params.grasp_height_mm, params.z_min_mm)
     grasp = np.array([o[0], o[1], z])
     lift = grasp + np.array([0.0, 0.0, params.lift_mm])
-    size = object_size_mm if object_size_mm and math.isfinite(object_size_mm) else 20.0
+    known = bool(object_size_mm and math.isfinite(object_size_mm))
+    size = object_size_mm if known and object_size_mm else 20.0
     opening = min(params.jaw_open_mm, size + params.grasp_margin_mm)
-    return BallisticPlan(above, grasp, lift, opening)
+    room = (params.jaw_open_mm - size) / 2 - params.tolerance_mm
+    straddles = known and room >= params.straddle_margin_mm
+    rise = None if straddles else np.array([arm_xyz[0], arm_xyz[1], above[2]])
+    return BallisticPlan(rise, above, grasp, lift, opening)

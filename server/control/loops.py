@@ -9,6 +9,8 @@ daemon and the experiment harness.
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import dataclasses
 import logging
 import time
 import uuid
@@ -31,7 +33,10 @@ from server.control.grasp import (
     Outcome,
     approach_step,
     ballistic_plan,
+    cycling_at_best,
 )
+from server.control.search import between, steer
+from server.control.target import TargetTrack, match, other, pick
 from server.control.vergence import CameraVergence, scan_pattern
 from server.devices.arm.base import ArmBase
 from server.devices.camera.base import CameraBase
@@ -58,6 +63,8 @@ class RigHandles:
     arm: ArmBase
     ptus: dict[str, PanTiltBase]
     cameras: dict[str, CameraBase]
+    target: TargetTrack | None = None
+    """The operator's chosen object, followed in every look (None: the default rule's)."""
 
 
 class GraspError(Exception):
@@ -78,6 +85,8 @@ async def look(
     feats = await asyncio.gather(
         *(loop.run_in_executor(None, extract, f.image, params) for f in frames)
     )
+    if rig.target is not None:
+        feats = [rig.target.follow(s, f) for s, f in zip(SIDES, feats, strict=True)]
     return dict(zip(SIDES, feats, strict=True))
 
 
@@ -138,11 +147,40 @@ class VergenceLoop:
         for (side, move), result in zip(moves.items(), results, strict=True):
             if not isinstance(result, BaseException):
                 self._pending[side] = move
+                self._moved_target(side, move[0])
         for result in results:
             if isinstance(result, BaseException):
                 raise result
         self.steps += 1
         return True
+
+    def _moved_target(self, side: str, moved: tuple[float, float]) -> None:
+        """A chosen object's image moves with the head by about the learnt gains."""
+        if self.rig.target is not None:
+            ctl = self.controllers[side]
+            self.rig.target.head_moved(
+                side, (ctl.pan.gain_px_per_rad * moved[0], ctl.tilt.gain_px_per_rad * moved[1])
+            )
+
+    async def choose(self, side: str, uv: tuple[float, float]) -> dict[str, list[float] | None]:
+        """The operator's choice: the candidate at ``uv`` in ``side``'s image, and its match
+        in the other image, followed from now on (raises NoCandidate)."""
+        track = self.rig.target
+        if track is None:
+            raise RuntimeError("this rig keeps no chosen target")
+        async with self._lock:
+            raw = dataclasses.replace(self.rig, target=None)  # every candidate, unfollowed
+            feats = await look(raw, time.monotonic(), self.params)
+            chosen = pick(feats[side], uv)
+            ctl, ctl_o = self.controllers[side], self.controllers[other(side)]
+            found = match(
+                chosen, feats[side], feats[other(side)], (ctl.centre, ctl_o.centre),
+                ((ctl.pan.gain_px_per_rad, ctl.tilt.gain_px_per_rad),
+                 (ctl_o.pan.gain_px_per_rad, ctl_o.tilt.gain_px_per_rad)),
+            )  # fmt: skip
+            track.choose({side: chosen.o, other(side): found.o})
+            self._pending.clear()  # the next step centres another object: no gain to learn
+        return track.as_dict()
 
     async def settle(self, max_steps: int = 6) -> dict[str, ImageFeatures]:
         """Verge until both heads are centred (or ``max_steps``); returns the last features."""
@@ -181,7 +219,10 @@ class VergenceLoop:
                         f"the object was not found: the {' and '.join(missing)} head scanned "
                         f"{poses} poses",
                     )
+                before = {s: self.rig.ptus[s].angles() for s in moves}
                 await asyncio.gather(*(self.rig.ptus[s].move_to(*m) for s, m in moves.items()))
+                for s, (pan, tilt) in moves.items():
+                    self._moved_target(s, (pan - before[s][0], tilt - before[s][1]))
                 poses += 1
                 feats = await look(self.rig, time.monotonic(), self.params)
         return await self.settle(), poses
@@ -396,18 +437,93 @@ class GraspLoop:
         return await look(self.rig, time.monotonic(), self.features)
 
     async def _search(self, feats: dict[str, ImageFeatures]) -> dict[str, ImageFeatures]:
-        """Move the gripper systematically until both cameras see it (the paper's section 6)."""
+        """Move the gripper until both cameras see it (the paper's section 6): steered by a
+        view that shows it, else through the arm's search poses, watched on the way."""
         if self._seen(feats):
             return feats
-        last = self.memory.last_seen_mm
-        if last is not None:  # it was seen there, and is not now: the view has changed
+        if self.memory.last_seen_mm is not None:  # seen there, and not now: the view changed
             self.memory.forget()
+        feats = await self._steer(feats)
+        if self._seen(feats):
+            return feats
+        here = self._arm_xyz()
         for xyz in self.rig.arm.search_poses():
-            await self._move_to(np.array(xyz))
-            feats = await look(self.rig, time.monotonic(), self.features)
+            feats = await self._watched_move(here, np.array(xyz))
+            here = self._arm_xyz()
             if self._seen(feats):
                 return feats
         raise GraspError(Outcome.LOST_TARGET, "the gripper was not found in both images")
+
+    async def _watched_move(self, start: np.ndarray, end: np.ndarray) -> dict[str, ImageFeatures]:
+        """Move from ``start`` to ``end`` looking at every frame on the way; a sighting on
+        the way is gone back to (where the time says the arm was), then steered from."""
+        t0 = time.monotonic()
+        move = asyncio.ensure_future(self._move_to(end))
+        sighting: tuple[float, int] | None = None
+        try:
+            while not move.done():
+                t = time.monotonic()
+                peek = asyncio.ensure_future(look(self.rig, t, self.features))
+                await asyncio.wait({peek, move}, return_when=asyncio.FIRST_COMPLETED)
+                if not peek.done():  # the move ended first: its look is the one after it
+                    peek.cancel()
+                    break
+                seen = peek.result()
+                n = sum(seen[s].gripper is not None for s in SIDES)
+                if n and (sighting is None or n > sighting[1]):
+                    sighting = (t, n)
+            await move
+        except GraspError:  # a pose out of reach: the search goes on from where the arm is
+            return await look(self.rig, time.monotonic(), self.features)
+        except asyncio.CancelledError:
+            move.cancel()  # a cancel has stopped the devices already
+            raise
+        except BaseException:
+            # A look failed (a camera): the move's command ends before the error goes on,
+            # so that no reply is left unread on the arm's line.
+            with contextlib.suppress(Exception):
+                await move
+            raise
+        t1 = time.monotonic()
+        feats = await look(self.rig, t1, self.features)
+        log.debug("event=search_move to=%s took_s=%.2f sighting=%s seen=%s", np.round(end),
+                  t1 - t0, sighting and (round(sighting[0] - t0, 2), sighting[1]),
+                  self._seen(feats))  # fmt: skip
+        if self._seen(feats) or sighting is None:
+            return feats
+        with contextlib.suppress(GraspError):
+            await self._move_to(between(start, end, (sighting[0] - t0) / max(t1 - t0, 1e-3)))
+        return await self._steer(await look(self.rig, time.monotonic(), self.features))
+
+    async def _steer(
+        self, feats: dict[str, ImageFeatures], tries: int = 2
+    ) -> dict[str, ImageFeatures]:
+        """Steer a gripper seen in one image toward the object by that image alone; one
+        that hides the object where it is seen backs off along its axis."""
+        p = self.params
+        for _ in range(tries):
+            if self._seen(feats):
+                return feats
+            yaw = self.rig.arm.gripper_yaw_rad()
+            if yaw is None:
+                return feats
+            views = [(f.gripper, f.obj) for f in feats.values() if f.gripper is not None]
+            g_w = (self.rig.arm.jaw_mm or p.jaw_open_mm) + self.estimator.stripe_width_mm
+            moves = [steer(g, o.o, yaw, p.stripe_length_mm, g_w, p.d_x_mm)
+                     for g, o in views if o is not None]  # fmt: skip
+            if moves:
+                move = np.mean(moves, axis=0)
+            elif views:
+                move = -p.d_x_mm * np.array([np.cos(yaw), np.sin(yaw), 0.0])
+            else:
+                return feats
+            log.debug("event=search_steer move=%s views=%d", np.round(move), len(views))
+            try:
+                await self._move_by(move)
+            except GraspError:
+                return feats
+            feats = await look(self.rig, time.monotonic(), self.features)
+        return feats
 
     async def _run(self, record: GraspRecord) -> None:
         p = self.params
@@ -426,6 +542,7 @@ class GraspLoop:
         feats = await self._search(feats)
         self._phase(record, "approaching")
         step = None
+        visits: list[tuple[np.ndarray, float]] = []
         for rep in range(1, p.max_repetitions + 1):
             obs = self._observation(feats)
             if not obs.complete():
@@ -446,6 +563,9 @@ class GraspLoop:
                 feats = await look(self.rig, time.monotonic(), self.features)
                 continue
             step = approach_step(est.displacement, xyz, p)
+            error = float(np.max(np.abs(step.error)))
+            settled = not step.reached and cycling_at_best(visits, xyz, error, p.revisit_mm)
+            visits.append((xyz, error))
             record.final_error_mm = step.error.tolist()
             entry = {
                 "repetition": rep,
@@ -459,7 +579,9 @@ class GraspLoop:
             }
             record.repetitions.append(entry)
             self._emit(GraspRepetition(record.id, **entry))
-            if step.reached:
+            if settled:
+                log.info("grasp=%s event=settled error_mm=%.2f (the arm cycles)", record.id, error)
+            if step.reached or settled:
                 self._phase(record, "grasping")
                 await self._ballistic(xyz, est.displacement, feats)
                 return
@@ -500,7 +622,8 @@ class GraspLoop:
             obs.view("left"), obs.view("right"), p.stripe_length_mm,
             obs.jaw_mm + self.estimator.stripe_width_mm, obs.gripper_yaw,
         )  # fmt: skip
-        await self._move_to(np.array([xyz[0], xyz[1], plan.above[2]]))
+        if plan.rise is not None:
+            await self._move_to(plan.rise)
         await self._move_to(plan.above)
         await self.rig.arm.set_jaw(p.jaw_open_mm)
         await self._move_to(plan.grasp)
