@@ -187,6 +187,24 @@ async def test_a_box_knocked_off_its_post_is_drawn_where_mujoco_has_it() -> None
     assert_drawn_at(r, corners)
 
 
+def test_a_world_that_never_comes_to_rest_costs_one_rest_wait_not_one_per_look(
+    monkeypatch,
+) -> None:
+    """An object wedged against the still gripper never quite stops: the first look runs
+    the world on for REST_MAX_S, later looks take it as it is (device time stays)."""
+    from server.sim import physics
+
+    r = rig()
+    backend = r.backend
+    assert isinstance(backend, physics.MujocoBackend)
+    r.initialize()
+    monkeypatch.setattr(physics.MujocoBackend, "_at_rest", lambda self: False)
+    backend._asleep = False
+    t0 = backend.now()
+    assert t0 >= physics.REST_MAX_S - 0.1  # it waited once, as long as it may
+    assert backend.now() == t0 and backend.now() == t0
+
+
 @pytest.mark.parametrize(
     ("diameter_mm", "across_mm"), [(15.0, 0.0), (15.0, 6.0), (24.0, -3.0), (28.0, 4.0)]
 )

@@ -32,7 +32,9 @@ def add_experiment_parser(sub: Subparsers[argparse.ArgumentParser], parents: lis
             default="all",
             help=f"comma-separated subset of {','.join(ALL)}, or all (default)",
         )
-        k.add_argument("--scenario", metavar="FILE", help="TOML overriding ranges and protocol")
+        k.add_argument(
+            "--scenario", metavar="FILE", help="a scenario (scenarios/*.toml; default: paper)"
+        )
         k.add_argument(
             "--gain",
             type=float,
@@ -141,6 +143,8 @@ def _sweep(
     kinds: list[str | None],
     gains: dict[str, tuple[float, str]],
 ) -> int:
+    from dataclasses import asdict
+
     from server.experiments.cluster import ClusterError, iter_dask
     from server.experiments.report import intervals_table, plot_curves, summarise, table
     from server.experiments.runner import Job, iter_local
@@ -179,6 +183,9 @@ def _sweep(
         "scheduler": args.scheduler,
         "scenario": args.scenario,
         "gains": {m: {"gain": k, "from": src} for m, (k, src) in gains.items()},
+        # The scenario by name and as it ran (every key, the defaults included).
+        "scenario_name": Path(args.scenario).stem if args.scenario else "default",
+        "scenario_content": asdict(scenario),
     }
     out = SweepFile(Path(args.json), meta, digest, len(jobs)) if args.json else None
     for r in results:

@@ -31,9 +31,21 @@ class SweepFileError(ValueError):
     """A file given to resume from that is not a sweep's JSON."""
 
 
+LATER_TABLES = ("start", "scene", "imaging", "arm", "model")
+"""Tables added after the first sweeps: left out of the digest while at their defaults,
+which draw the trials as before, so earlier files and gains keep their digest."""
+
+
 def scenario_digest(scenario: Scenario) -> str:
-    """Sixteen hex digits that change with any range or protocol setting."""
-    text = json.dumps(dataclasses.asdict(scenario), sort_keys=True)
+    """Sixteen hex digits that change with any setting of the scenario."""
+    doc = dataclasses.asdict(scenario)
+    default = dataclasses.asdict(Scenario())
+    for table in LATER_TABLES:
+        if doc[table] == default[table]:
+            del doc[table]
+    if doc["protocol"]["disturb_at"] is None:
+        del doc["protocol"]["disturb_at"]
+    text = json.dumps(doc, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import asyncio
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -28,6 +28,9 @@ from server.sim.rig import SimRig
 from server.sim.so101 import make_sim_rig
 from server.sim.task import DISTURBANCES
 from server.sim.truth import Truth
+
+TRIAL_REPLY_TIMEOUT_S = 15.0
+"""A device's reply timeout in a trial (wall seconds; the hardware's is 2 s)."""
 
 __all__ = ["DISTURBANCES", "TrialResult", "make_rig", "reference_point", "run_trial"]
 
@@ -56,6 +59,8 @@ class TrialResult:
     """K of eq 8 the trial ran with (K_x = K_y = K_z), so that every table can say it."""
     gain_from: str | None = None
     """Where that K came from: a gains file's path, or "forced" (--gain)."""
+    disturbed_at: int | None = None
+    """The repetition a disturbance struck (None: none did, or none was asked for)."""
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -78,6 +83,11 @@ def make_rig(spec: TrialSpec, physics: str | None = None) -> SimRig:
         ptu_zero_rad=spec.ptu_zero_rad,
         kin_error_scale=spec.kin_error_scale,
         physics=physics,
+        gripper=spec.gripper,
+        imaging=spec.imaging,
+        repeatability_mm=spec.repeatability_mm,
+        backlash_deg=spec.backlash_deg,
+        distractors=[d.scene_object() for d in spec.distractors],
     )
 
 
@@ -148,6 +158,14 @@ async def _run_trial(
     # Frames when the loop looks, not at 25 per wall second: a trial, its frames' noise
     # included, is then a function of its seed (CameraConfig.on_demand).
     cfg.cameras.left.on_demand = cfg.cameras.right.on_demand = True
+    # Device time stands still, so a reply is late only by the wall time the simulator's
+    # work takes, which a loaded machine stretches past the hardware's 2 s: a hang detector
+    # only, loose enough that the load cannot decide a trial.
+    for name, dev in cfg.devices.items():
+        if hasattr(dev, "timeout_s"):
+            cfg.devices[name] = replace(dev, timeout_s=max(dev.timeout_s, TRIAL_REPLY_TIMEOUT_S))
+    for cam in (cfg.cameras.left, cfg.cameras.right):
+        cam.frame_timeout_s = max(cam.frame_timeout_s, TRIAL_REPLY_TIMEOUT_S)
     cfg.control = ControlConfig(
         # Off while the operator sets the rig up (the stand moves, the heads are re-aimed by
         # hand): a loop verging then learns from motion it did not make. The grasp verges.
@@ -158,12 +176,15 @@ async def _run_trial(
         d_x_mm=protocol.d_x_mm,
         tolerance_mm=protocol.tolerance_mm,
         max_repetitions=protocol.max_repetitions,
+        watchdog_stall_s=3 * TRIAL_REPLY_TIMEOUT_S,
     )
     sup = Supervisor(cfg, build=rig_factory(rig))
     ctl = ControlService(sup)
     ctl.install()
     curve: list[list[float]] = []
     at_loop_end: dict[str, Truth] = {}
+    strike = spec.disturb_at or protocol.disturb_at_repetition
+    struck: list[int] = []
 
     def scorer(kind: str, data: dict[str, Any]) -> None:
         if kind == "grasp_repetition":
@@ -174,9 +195,10 @@ async def _run_trial(
             at_loop_end["truth"] = truth
             # In the middle of the approach: never once the loop has stopped (the grasp that
             # follows is blind by design, as in the paper).
-            mid = data["repetition"] == protocol.disturb_at_repetition and not data["reached"]
+            mid = data["repetition"] == strike and not data["reached"]
             if disturbance and mid:
                 rig.disturb(disturbance)
+                struck.append(strike)
         elif kind == "grasp_ballistic":
             at_loop_end["truth"] = rig.truth()
 
@@ -222,4 +244,5 @@ async def _run_trial(
         repetitions=len(record.repetitions),
         wall_s=time.monotonic() - t0,
         curve=curve,
+        disturbed_at=struck[0] if struck else None,
     )

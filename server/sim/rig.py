@@ -21,7 +21,9 @@ from typing import Any
 import numpy as np
 
 from server.devices import names
+from server.devices.arm.kinematics import ArmGeometry
 from server.devices.camera.frame import CCIR_SIZE
+from server.sim.arm import ArmPlay
 from server.sim.backend import Backend
 from server.sim.clock import SimClock
 from server.sim.emulators.isel import IselEmulator
@@ -32,7 +34,7 @@ from server.sim.head import HeadParams, aim_angles
 from server.sim.kinematic import KinematicBackend
 from server.sim.render import ImagingParams, Renderer
 from server.sim.render_worker import RenderWorker, RenderWorkerError
-from server.sim.scene import SceneObject
+from server.sim.scene import GripperGeometry, SceneObject
 from server.sim.task import (
     BumpPtu,
     DisplaceCarriage,
@@ -77,22 +79,34 @@ class SimRig:
         kin_error_scale: float = 1.0,
         render_process: bool = False,
         physics: str | None = None,
+        gripper: GripperGeometry | None = None,
+        repeatability_mm: float = 0.0,
+        backlash_deg: float = 0.0,
+        distractors: list[SceneObject] | None = None,
     ) -> None:
         """``render_process``: the cameras' frames are rendered by a worker process
         (``render_worker``) from ``start`` to ``close``, not by the caller's threads.
         ``physics``: the world's backend, ``mujoco`` (contacts decide) or ``kinematic``
-        (nothing touches anything; a geometric hold rule); default ``DEFAULT_PHYSICS``."""
+        (nothing touches anything; a geometric hold rule); default ``DEFAULT_PHYSICS``.
+        ``gripper``: the jaws as built (default: nominal); the drivers still report nominal.
+        ``repeatability_mm``, ``backlash_deg``: how far each arm move lands off (``ArmPlay``).
+        ``distractors``: more objects on the table besides ``obj``."""
         self.seed = seed
         self.seeds = component_seeds(seed)
         """Each component's seed, spawned from ``seed``."""
         self.clock = SimClock(time_scale)
         self.backend: Backend = make_backend(physics or DEFAULT_PHYSICS, self.clock)
+        self.backend.gripper_geometry = gripper or GripperGeometry()
         self.rng = np.random.default_rng(self.seeds["aim"])
         self.disturbance_rng = np.random.default_rng(self.seeds["disturbance"])
+        self.play = (repeatability_mm, backlash_deg)
+        """How far each arm move lands off (``ArmPlay``), for the rig's own arm."""
         self.world = self._make_devices(
             head or HeadParams(), stand_axes_mm, ptu_zero_rad, kin_error_scale
         )
         self.backend.place(obj or SceneObject(position=np.array([300.0, 0.0, 40.0])))
+        for d in distractors or []:
+            self.backend.add(d)
         self.imaging = imaging or ImagingParams()
         self.camera_seeds = {side: self.seeds[f"camera_{side}"] for side in CAMERAS}
         """Each camera's renderer seed (its table texture and noise), wherever it renders."""
@@ -125,8 +139,11 @@ class SimRig:
             w, s["ptu_right"], pan_zero_rad=zr_p, tilt_zero_rad=zr_t, unit="ptu_right"
         )
         self.stand = IselEmulator(w, s["stand"], start_mm=stand_axes_mm)
-        self.arm = MovemasterEmulator(w, s["arm"], kin_error_scale=kin_error_scale, unit="arm")
-        return World(head, w, self.ptu_left, self.ptu_right, self.stand)
+        play = ArmPlay(ArmGeometry(), *self.play, s["arm_play"])
+        self.arm = MovemasterEmulator(
+            w, s["arm"], kin_error_scale=kin_error_scale, unit="arm", play=play
+        )
+        return World(head, w, self.ptu_left, self.ptu_right, self.stand, gripper=w.gripper_geometry)
 
     @property
     def emulators(self) -> dict[str, Any]:
@@ -237,8 +254,9 @@ class SimRig:
         elif isinstance(d, BumpPtu):
             self.bump_ptu(d.side, d.pan_deg, d.tilt_deg)
         else:
-            assert isinstance(d, MoveObject)
-            self.place_object(d.x, d.y, d.z)
+            assert isinstance(d, MoveObject)  # the same object, somewhere else
+            moved = replace(self.backend.objects[0], position=np.array([d.x, d.y, d.z], float))
+            self.backend.place(moved)
         return d
 
     def set_fault(
