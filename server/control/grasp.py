@@ -91,6 +91,22 @@ def approach_step(displacement: np.ndarray, arm_xyz: np.ndarray, params: GraspPa
     return Step(error, cmd, reached)
 
 
+def excitation_step(
+    command: np.ndarray, axis: np.ndarray, min_mm: float = 5.0, probe_mm: float = 8.0
+) -> np.ndarray:
+    """The move that shows a learning estimate the gripper's ``axis`` (unit, robot frame,
+    toward the object) alone: eq 8's part along it, if long enough to teach; else, when the
+    step hardly goes along the axis (a wrong scale makes the estimate think it is at D_x
+    already), a probe of ``probe_mm`` back along it, away from the object, which the next
+    steps undo (forward could reach the object when its estimate is too long)."""
+    along = float(command @ axis) * axis
+    if float(np.linalg.norm(command - along)) < min_mm:
+        return command  # along the axis already
+    if float(np.linalg.norm(along)) < min_mm:
+        return np.asarray(-probe_mm * axis)
+    return np.asarray(along)
+
+
 @dataclass(frozen=True)
 class BallisticPlan:
     above: np.ndarray

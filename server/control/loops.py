@@ -31,6 +31,7 @@ from server.control.grasp import (
     Outcome,
     approach_step,
     ballistic_plan,
+    excitation_step,
 )
 from server.control.vergence import CameraVergence, scan_pattern
 from server.devices.arm.base import ArmBase
@@ -46,6 +47,7 @@ from server.pipeline.estimator import (
     StereoObservation,
 )
 from server.pipeline.features import FeatureParams, ImageFeatures, extract
+from server.pipeline.learner import ModelLearner
 
 log = logging.getLogger("graspd.control")
 SIDES = ("left", "right")
@@ -257,11 +259,14 @@ class SearchMemory:
         self.last_seen_mm = None
 
 
-def make_estimator(method: str, stripe_length_mm: float = 32.0) -> Estimator:
-    """The estimate by name: ours (paper, lsq, adaptive) or the Broyden baseline."""
+def make_estimator(
+    method: str, stripe_length_mm: float = 32.0, learner: ModelLearner | None = None
+) -> Estimator:
+    """The estimate by name: ours (paper, lsq, adaptive) or the Broyden baseline.
+    ``learner``: adaptive's model corrections, kept by the caller across grasps."""
     if method == "broyden":
         return BroydenEstimator()
-    return DisplacementEstimator(method, stripe_length_mm)
+    return DisplacementEstimator(method, stripe_length_mm, learner=learner)
 
 
 class GraspLoop:
@@ -277,12 +282,13 @@ class GraspLoop:
         listener: Listener | None = None,
         estimator: Estimator | None = None,
         memory: SearchMemory | None = None,
+        learner: ModelLearner | None = None,
     ) -> None:
         self.rig = rig
         self.memory = memory if memory is not None else SearchMemory()
         self.vergence = vergence
         self.params = params or GraspParams()
-        self.estimator = estimator or make_estimator(method, self.params.stripe_length_mm)
+        self.estimator = estimator or make_estimator(method, self.params.stripe_length_mm, learner)
         self.features = features or FeatureParams()
         self.listener = listener
         self.fault_reason: str | None = None
@@ -438,6 +444,9 @@ class GraspLoop:
                 feats = await look(self.rig, time.monotonic(), self.features)
                 continue
             step = approach_step(est.displacement, xyz, p)
+            command = step.command
+            if est.excite is not None and not step.reached:
+                command = excitation_step(command, est.excite)
             record.final_error_mm = step.error.tolist()
             entry = {
                 "repetition": rep,
@@ -445,7 +454,7 @@ class GraspLoop:
                 "arm_mm": xyz.tolist(),
                 "estimate_mm": est.displacement.tolist(),
                 "error_mm": step.error.tolist(),
-                "command_mm": step.command.tolist(),
+                "command_mm": command.tolist(),
                 "reached": step.reached,
                 "compute_ms": (time.monotonic() - t0) * 1000,
             }
@@ -455,7 +464,7 @@ class GraspLoop:
                 self._phase(record, "grasping")
                 await self._ballistic(xyz, est.displacement, feats)
                 return
-            await self._move_by(step.command)
+            await self._move_by(command)
             t_stop = time.monotonic()
             feats = await look(self.rig, t_stop, self.features)
             # The outer verging loop: re-centre if the object drifted (paper, section 6).

@@ -8,9 +8,9 @@ from typing import Protocol
 
 import numpy as np
 
-from server.pipeline.adaptive import RlsJacobian
 from server.pipeline.affine import lsq_displacement
 from server.pipeline.features import ImageFeatures
+from server.pipeline.learner import ModelLearner, heading
 from server.pipeline.paper import CameraView, paper_displacement
 
 METHODS = ("paper", "lsq", "adaptive")
@@ -72,6 +72,9 @@ class Estimate:
     """The 4 x 3 image Jacobian used (lsq, adaptive)."""
     probe: np.ndarray | None = None
     """A move the method asks for before it can estimate (exploratory moves), mm."""
+    excite: np.ndarray | None = None
+    """A direction (unit, robot frame) whose part of the next step the method asks to be
+    moved alone: it learns from the moves and this direction's image motion is unsure."""
 
 
 class Estimator(Protocol):
@@ -88,10 +91,17 @@ class Estimator(Protocol):
 
 
 class DisplacementEstimator:
-    """Holds the adaptive state between repetitions; stateless for paper and lsq."""
+    """Holds the adaptive state between repetitions; stateless for paper and lsq.
+
+    ``learner``: the model's corrections (``adaptive``); the daemon hands in one per session,
+    so that what one grasp learnt is the next one's warm start."""
 
     def __init__(
-        self, method: str = "adaptive", G_l: float = 32.0, stripe_width_mm: float = 4.0
+        self,
+        method: str = "adaptive",
+        G_l: float = 32.0,
+        stripe_width_mm: float = 4.0,
+        learner: ModelLearner | None = None,
     ) -> None:
         if method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, not {method!r}")
@@ -100,14 +110,17 @@ class DisplacementEstimator:
         # The stripes sit on the jaws' top edges, so their centres are the jaw opening plus a
         # stripe width apart: a fact of the gripper, like G_l.
         self.stripe_width_mm = stripe_width_mm
-        self.rls = RlsJacobian()
-        self._last_points: np.ndarray | None = None
-        self._last_arm: np.ndarray | None = None
-        self._last_scales: np.ndarray | None = None
+        self.learner = learner if learner is not None else ModelLearner()
+        self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        """At the last look: the arm's reported position, P − O, J_model."""
+        self.excite_below = 0.8
+        """Below this confidence in the axis' scale, ask for one move along the axis alone."""
+        self._excited = False
 
     def reset(self) -> None:
-        self.rls = RlsJacobian()
-        self._last_points = self._last_arm = None
+        """A new grasp: no pairing with the last grasp's looks; what was learnt stays."""
+        self._last = None
+        self._excited = False
 
     def estimate(self, obs: StereoObservation, arm_xyz: np.ndarray) -> Estimate:
         if not obs.complete():
@@ -126,30 +139,30 @@ class DisplacementEstimator:
         displacement, j_model = lsq_displacement(left, right, self.G_l, g_w, obs.gripper_yaw)
         if self.method == "lsq":
             return Estimate(displacement, "lsq", j_model)
-        return self._adaptive(obs, arm_xyz, j_model)
+        return self._adaptive(obs, np.asarray(arm_xyz, float), j_model)
 
-    def _adaptive(self, obs: StereoObservation, arm_xyz: np.ndarray, j_model: np.ndarray):
-        pts = obs.gripper_points()
-        scales = obs.gripper_scales()
-        if (
-            self._last_points is not None
-            and self._last_arm is not None
-            and self._last_scales is not None
-        ):
-            # A move in depth also shifts an off-centre point radially by the change of
-            # scale, which the stripes measure: take that out, so that the correction learns
-            # what the weak-perspective model really misses, not perspective it need not
-            # model (with the cameras verged on O, the separation has no such term).
-            ratio = np.repeat(scales / self._last_scales, 2)
-            expansion = (self._last_points - IMAGE_CENTRE) * (ratio - 1.0)
-            dimg = pts - self._last_points - expansion
-            self.rls.update(j_model, arm_xyz - self._last_arm, dimg)
-        self._last_points, self._last_arm = pts, np.array(arm_xyz, float)
-        self._last_scales = scales
-        j = self.rls.jacobian(j_model)
-        displacement = np.asarray(np.linalg.lstsq(j, obs.separations(), rcond=None)[0])
-        return Estimate(displacement, "adaptive", j)
+    def _adaptive(self, obs: StereoObservation, arm: np.ndarray, j_model: np.ndarray) -> Estimate:
+        sep = -obs.separations()  # P − O: measured against the object, blind to vergence
+        yaw = obs.gripper_yaw
+        if self._last is not None:
+            arm0, sep0, j0 = self._last
+            # The move's image motion through the model half way along it: the gripper's
+            # image scale changes along a move in depth, and the secant's is the mean.
+            self.learner.observe((j0 + j_model) / 2, yaw, arm - arm0, sep - sep0)
+        self._last = (arm, sep, j_model)
+        j = self.learner.jacobian(j_model, yaw)
+        displacement = np.asarray(np.linalg.lstsq(j, -sep, rcond=None)[0])
+        # The one direction whose image the approach's own moves hardly show is the
+        # gripper's axis: the moves head for the reference point D_x before O, while Δ ends
+        # as D_x along the axis, so the final error is D_x times that column's error. Until
+        # the moves have measured it, the step's part along the axis goes alone, once.
+        excite = None
+        if self.learner.confidence[0] < self.excite_below and not self._excited:
+            self._excited = True
+            excite = heading(yaw)[:, 0]
+        return Estimate(displacement, "adaptive", j, excite=excite)
 
     def cameras_moved(self) -> None:
-        """The head moved (vergence): image motion since the last frame is not the arm's."""
-        self._last_points = None
+        """The heads moved (vergence): P − O is measured against the object, so the pairing
+        holds (the heads' small turn changes J_model little, and both looks' J_model are
+        averaged)."""

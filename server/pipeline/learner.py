@@ -47,7 +47,7 @@ def heading(yaw: float) -> np.ndarray:
 
 @dataclass
 class ModelLearner:
-    prior_weight: float = 0.5
+    prior_weight: float = 0.1
     """Confidence in what the model may well have wrong: its scales (A's diagonal = 1: the
     told G_l and spacing, the z column's size) and the z column's direction (A[0:2, 2] =
     0: the z column comes from pan and tilt, which a bumped head falsifies). As much
