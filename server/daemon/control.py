@@ -40,6 +40,7 @@ from server.devices.events import DeviceState, StateEvent
 from server.devices.ownership import GRASP, VERGENCE, DeviceBusy, current_owner
 from server.devices.ptu.base import PanTiltBase
 from server.pipeline.estimator import Estimator
+from server.pipeline.learner import ModelLearner
 
 log = logging.getLogger("graspd.control")
 KEEP_GRASPS = 50
@@ -66,6 +67,10 @@ class ControlService:
         self._unsubscribe: Callable[[], None] | None = None
         self.search_memory = SearchMemory()
         """Where the gripper was last seen, for the next grasp's search (one per session)."""
+        self.model = ModelLearner()
+        """What adaptive learnt of the model's errors, the next grasp's warm start (one per
+        session: dropped when the stand's encoders say the cameras moved; a head bumped
+        shows in the cameras, as moves the learnt model misses, and the learner drops it)."""
         self._stand_at: dict[str, Any] | None = None
         self._fault_hold = False
         """Vergence is held while a device is faulted: the supervisor's halt-all must last."""
@@ -195,12 +200,16 @@ class ControlService:
     def _new_loop(self, method: str, estimator: Estimator | None) -> GraspLoop:
         stand = self.supervisor.devices.get("stand")
         at = stand.position() if stand is not None else None
-        if at != self._stand_at:  # the cameras moved: where the gripper was seen is moot
-            self.search_memory.forget()
+        if at != self._stand_at:  # the cameras moved: where the gripper was seen is moot,
+            self.search_memory.forget()  # and so is what the moves taught of the view
+            self.model.forget()
             self._stand_at = at
+        else:
+            self.model.carry_over()
         return GraspLoop(
             self.handles(), self.vergence, self.params(), method,
             listener=self._emit, estimator=estimator, memory=self.search_memory,
+            learner=self.model,
         )  # fmt: skip
 
     async def _run(self, loop: GraspLoop, record: GraspRecord, movers: list[str]) -> GraspRecord:
