@@ -79,6 +79,8 @@ class ModelErrors:
     """G_w − opening: how much further apart the stripes' centres are than the jaws' faces."""
     jaw_depth_error: float = 0.0
     """How far the jaws reach below P."""
+    exact: bool = False
+    """True: each error is exactly its value (+), the same in every trial, not drawn."""
 
     def __post_init__(self) -> None:
         for name in ("stripe_length_error", "stripe_spacing_error", "jaw_depth_error"):
@@ -165,7 +167,7 @@ def true_gripper(m: ModelErrors, rng: np.random.Generator) -> GripperGeometry:
     nominal = GripperGeometry()
     if not (m.stripe_length_error or m.stripe_spacing_error or m.jaw_depth_error):
         return nominal
-    e = rng.uniform(-1.0, 1.0, 3) * (
+    e = (np.ones(3) if m.exact else rng.uniform(-1.0, 1.0, 3)) * (
         m.stripe_length_error,
         m.stripe_spacing_error,
         m.jaw_depth_error,

@@ -27,7 +27,14 @@ COMPONENTS = (
 )
 """Components that draw random numbers; the order fixes each one's stream (append only)."""
 
-DISTURBANCES = ("stand_moved", "stand_height", "baseline", "ptu_bumped", "object_moved")
+DISTURBANCES = (
+    "stand_moved",
+    "stand_height",
+    "baseline",
+    "ptu_bumped",
+    "object_moved",
+    "ptu_bumped_6deg",
+)
 
 
 def component_seeds(seed: int) -> dict[str, np.random.SeedSequence]:
@@ -88,6 +95,10 @@ def draw(kind: str, truth: Truth, rng: np.random.Generator) -> Disturbance:
     if kind == "ptu_bumped":
         side = "left" if rng.random() < 0.5 else "right"
         return BumpPtu(side, sign * 3.0, float(rng.choice([-1.0, 1.0])) * 2.0)
+    if kind == "ptu_bumped_6deg":  # a harder knock: 6° in a random direction of pan and tilt
+        side = "left" if rng.random() < 0.5 else "right"
+        a = rng.uniform(0, 2 * math.pi)
+        return BumpPtu(side, 6.0 * math.cos(a), 6.0 * math.sin(a))
     if kind == "object_moved":
         assert truth.target is not None
         x, y, z = truth.target.base_mm
