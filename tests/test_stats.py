@@ -85,12 +85,12 @@ def test_the_summary_pairs_each_method_with_the_papers_on_the_same_trials() -> N
     ours = [trial(s, "lsq", 3 + s % 2) for s in range(29)]
     summary = summarise(list(reversed(paper)) + ours)
     row = next(r for r in summary["rows"] if r["method"] == "lsq")
-    vs = row["vs_paper"]
+    vs = row["vs_baseline"]
     assert vs["pairs"] == 29
     assert vs["p_repetitions"] < 1e-4 and vs["p_error"] < 1e-4
     assert vs["p_success"] == pytest.approx(2 * 0.5**6)  # 6 trials only ours held
     assert row["success_ci95"][0] > 0.85 and row["outcomes"] == {"succeeded": 29}
     paper_row = next(r for r in summary["rows"] if r["method"] == "paper")
-    assert paper_row["vs_paper"] is None and paper_row["outcomes"]["lost_target"] == 6
+    assert paper_row["vs_baseline"] is None and paper_row["outcomes"]["lost_target"] == 6
     text = intervals_table(summary)
     assert "lost_target 6" in text and "lsq" in text

@@ -40,6 +40,12 @@ def add_experiment_parser(sub: Subparsers[argparse.ArgumentParser], parents: lis
             metavar="K",
             help="one proportional gain (eq 8's K_x = K_y = K_z) for every method",
         )
+        k.add_argument(
+            "--baseline",
+            default="paper",
+            metavar="METHOD",
+            help="the method the paired tests compare every other with (default paper)",
+        )
         k.add_argument("--json", metavar="PATH", help="write summary and every trial here")
         k.add_argument("--plot", metavar="DIR", help="write approach curves (PNG) here")
         k.add_argument("--workers", type=int, default=1, metavar="K", help="local worker processes")
@@ -109,6 +115,9 @@ def main_experiment(args: argparse.Namespace) -> int:
             scenario, protocol=dataclasses.replace(scenario.protocol, gains=k, gains_ours=k)
         )
     methods = _methods(args.method)
+    if args.baseline not in ALL:
+        print(f"graspd: unknown --baseline {args.baseline!r}; choose from {ALL}", file=sys.stderr)
+        return 2
     kinds: list[str | None] = [None]
     if args.experiment == "disturbance":
         kinds = list(DISTURBANCES) if args.kinds == "all" else args.kinds.split(",")
@@ -193,7 +202,7 @@ def _sweep(
         return 130 if isinstance(e, KeyboardInterrupt) else 1
     wall = time.monotonic() - t0
     finished = [r for r in results if r is not None]
-    summary = summarise(finished)
+    summary = summarise(finished, args.baseline)
     title = "Table 1" if args.experiment == "table1" else "Disturbance runs"
     print(table(summary, f"{title} on the simulated rig (seed {args.seed})"))
     print()

@@ -25,11 +25,11 @@ PAPER_TABLE1 = {
 }
 
 
-def summarise(results: list[TrialResult]) -> dict[str, Any]:
+def summarise(results: list[TrialResult], baseline: str = BASELINE) -> dict[str, Any]:
     """Per δ range and method (and disturbance): n, success with its Wilson interval, mean
     error and repetitions with bootstrap intervals, every outcome by cause, and paired tests
-    against the paper's method on the same trials (McNemar for success, Wilcoxon for error
-    and repetitions; None where the paper's method did not run those trials)."""
+    against ``baseline`` (the paper's method unless told) on the same trials (McNemar for
+    success, Wilcoxon for error and repetitions; None where it did not run those trials)."""
     groups: dict[tuple[Any, ...], list[TrialResult]] = defaultdict(list)
     for r in results:
         groups[(tuple(r.delta_range), r.method, r.disturbance)].append(r)
@@ -55,11 +55,11 @@ def summarise(results: list[TrialResult]) -> dict[str, Any]:
                 "mean_repetitions_ci95": [reps.low, reps.high],
                 "wall_s": float(sum(r.wall_s for r in rs)),
                 "outcomes": {o: sum(r.outcome == o for r in rs) for o in {r.outcome for r in rs}},
-                "vs_paper": _paired(rs, groups.get((dr, BASELINE, dist), [])),
+                "vs_baseline": _paired(rs, groups.get((dr, baseline, dist), [])),
                 "gain": _gain(rs),
             }
         )
-    return {"rows": rows, "baseline": BASELINE}
+    return {"rows": rows, "baseline": baseline}
 
 
 def _gain(rs: list[TrialResult]) -> float | None:
@@ -91,7 +91,7 @@ def _paired(ours: list[TrialResult], theirs: list[TrialResult]) -> dict[str, Any
 
 
 def intervals_table(summary: dict[str, Any]) -> str:
-    """Each row with its 95 % intervals and its paired p-values against the paper's method
+    """Each row with its 95 % intervals and its paired p-values against the baseline method
     on the same trials (success: McNemar; error and repetitions: Wilcoxon signed-rank)."""
     lines = [
         f"{'method':16} {'K':>4} {'δ range':>9} {'n':>4}  {'success [95 % CI]':>20}  "
@@ -109,7 +109,7 @@ def intervals_table(summary: dict[str, Any]) -> str:
             err = "-"
         rlo, rhi = r["mean_repetitions_ci95"]
         rep = f"{r['mean_repetitions']:5.2f} [{rlo:5.2f}, {rhi:5.2f}]"
-        vs = r.get("vs_paper")
+        vs = r.get("vs_baseline")
         ps = ("{:7.3g} {:7.3g} {:7.3g}".format(vs["p_success"], vs["p_error"],
                                                 vs["p_repetitions"])
               if vs else f"{'-':>7} {'-':>7} {'-':>7}")  # fmt: skip
@@ -120,6 +120,7 @@ def intervals_table(summary: dict[str, Any]) -> str:
             f"{name:16} {gain:>4} {dr:>9} {r['n']:>4}  {succ:>20}  {err:>21}  {rep:>22}  {ps}  "
             f"{other or '-'}"
         )
+    lines.append(f"p: paired against {summary['baseline']} on the same trials")
     return "\n".join(lines)
 
 
