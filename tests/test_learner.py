@@ -38,12 +38,12 @@ def test_it_converges_to_a_known_scale_and_affine_error() -> None:
     a_true = np.array([[1 / 1.2, 0.02, 0.0], [0.0, 1 / 1.1, 0.03], [0.04, 0.0, 0.85]])
     learner = ModelLearner()
     j, yaw = _j_model(rng), 0.3
-    for move in _moves(rng, 12):
+    for move in _moves(rng, 20):
         dsep = _truth(j, yaw, a_true) @ move + rng.normal(0, 0.3, 4)
         assert learner.observe(j, yaw, move, dsep)
         yaw += rng.normal(0, 0.05)  # the gripper turns a little as the arm moves
-    # x and y within 3 %; z, which moves the images least when looking down, within 5 %.
-    assert np.all(np.abs(np.diag(learner.a) - np.diag(a_true)) <= [0.03, 0.03, 0.05])
+    # The scales within 1.5 % (the skews, which the prior holds more firmly, within 0.05).
+    assert np.all(np.abs(np.diag(learner.a) - np.diag(a_true)) <= 0.015)
     np.testing.assert_allclose(learner.a, a_true, atol=0.05)
     assert np.all(learner.confidence > 0.8)
     # ... and the displacement it estimates is the true one, where the model's is 20 % short.

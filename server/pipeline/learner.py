@@ -95,11 +95,15 @@ class ModelLearner:
 
     @property
     def confidence(self) -> np.ndarray:
-        """Per axis (axis, lateral, up), for its scale A[k, k]: the moves' evidence against
-        the prior's, as a fraction in 0..1 (0: only the model speaks; near 1: the moves)."""
+        """Per axis (axis, lateral, up), for its scale A[k, k]: how much the moves have
+        narrowed it beyond the prior, 1 − posterior variance / prior variance, in 0..1 (0:
+        only the model speaks; near 1: the moves). The posterior's, not the evidence's
+        diagonal: a move mostly down and sideways with a little along the axis does not
+        pin the axis' scale, as the z column's direction can explain the same motion."""
+        prior = self._prior()
         scales = [4 * k for k in range(3)]  # vec(A)'s diagonal entries A[k, k]
-        info = np.diag(self._info)[scales]
-        return np.asarray(info / (info + self._prior()[scales]))
+        posterior = np.linalg.inv(self._info + np.diag(prior))
+        return np.asarray(np.clip(1.0 - np.diag(posterior)[scales] * prior[scales], 0.0, 1.0))
 
     # -- learning -----------------------------------------------------------------------
 
