@@ -92,19 +92,28 @@ def approach_step(displacement: np.ndarray, arm_xyz: np.ndarray, params: GraspPa
 
 
 def excitation_step(
-    command: np.ndarray, axis: np.ndarray, min_mm: float = 5.0, probe_mm: float = 8.0
+    command: np.ndarray,
+    axis: np.ndarray,
+    min_mm: float = 5.0,
+    teach_mm: float = 12.0,
+    probe_mm: float = 15.0,
 ) -> np.ndarray:
     """The move that shows a learning estimate the gripper's ``axis`` (unit, robot frame,
-    toward the object) alone: eq 8's part along it, if long enough to teach; else, when the
-    step hardly goes along the axis (a wrong scale makes the estimate think it is at D_x
-    already), a probe of ``probe_mm`` back along it, away from the object, which the next
-    steps undo (forward could reach the object when its estimate is too long)."""
+    toward the object) alone, or ``command`` itself (the same object) for now.
+
+    Eq 8's part along the axis goes first when it is long enough to teach (``teach_mm``:
+    shorter moves are mostly the arm's quantisation); else, once the rest of the step is
+    done (the gripper level with the reference point, in the middle of the views), a probe
+    of ``probe_mm`` back along the axis, away from the object, which the next steps undo.
+    Never forward beyond the step: with stripes shorter than told the estimate is too long,
+    and a probe toward the object could reach it."""
     along = float(command @ axis) * axis
-    if float(np.linalg.norm(command - along)) < min_mm:
-        return command  # along the axis already
-    if float(np.linalg.norm(along)) < min_mm:
+    rest = command - along
+    if float(np.linalg.norm(along)) >= teach_mm:
+        return np.asarray(along) if float(np.linalg.norm(rest)) >= min_mm else command
+    if float(np.linalg.norm(rest)) < min_mm:
         return np.asarray(-probe_mm * axis)
-    return np.asarray(along)
+    return command
 
 
 @dataclass(frozen=True)

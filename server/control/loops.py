@@ -444,9 +444,10 @@ class GraspLoop:
                 feats = await look(self.rig, time.monotonic(), self.features)
                 continue
             step = approach_step(est.displacement, xyz, p)
-            command = step.command
-            if est.excite is not None and not step.reached:
+            command, reached = step.command, step.reached
+            if est.excite is not None:  # the method asks to see one direction alone
                 command = excitation_step(command, est.excite)
+                reached = reached and command is step.command
             record.final_error_mm = step.error.tolist()
             entry = {
                 "repetition": rep,
@@ -455,12 +456,12 @@ class GraspLoop:
                 "estimate_mm": est.displacement.tolist(),
                 "error_mm": step.error.tolist(),
                 "command_mm": command.tolist(),
-                "reached": step.reached,
+                "reached": reached,
                 "compute_ms": (time.monotonic() - t0) * 1000,
             }
             record.repetitions.append(entry)
             self._emit(GraspRepetition(record.id, **entry))
-            if step.reached:
+            if reached:
                 self._phase(record, "grasping")
                 await self._ballistic(xyz, est.displacement, feats)
                 return

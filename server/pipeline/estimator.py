@@ -115,12 +115,12 @@ class DisplacementEstimator:
         """At the last look: the arm's reported position, P − O, J_model."""
         self.excite_below = 0.8
         """Below this confidence in the axis' scale, ask for one move along the axis alone."""
-        self._excited = False
+        self._asked = 0
 
     def reset(self) -> None:
         """A new grasp: no pairing with the last grasp's looks; what was learnt stays."""
         self._last = None
-        self._excited = False
+        self._asked = 0
 
     def estimate(self, obs: StereoObservation, arm_xyz: np.ndarray) -> Estimate:
         if not obs.complete():
@@ -155,10 +155,11 @@ class DisplacementEstimator:
         # The one direction whose image the approach's own moves hardly show is the
         # gripper's axis: the moves head for the reference point D_x before O, while Δ ends
         # as D_x along the axis, so the final error is D_x times that column's error. Until
-        # the moves have measured it, the step's part along the axis goes alone, once.
+        # the moves have measured it, the loop is asked (six looks at most) to move along
+        # the axis alone (control.grasp.excitation_step).
         excite = None
-        if self.learner.confidence[0] < self.excite_below and not self._excited:
-            self._excited = True
+        if self.learner.confidence[0] < self.excite_below and self._asked < 6:
+            self._asked += 1
             excite = heading(yaw)[:, 0]
         return Estimate(displacement, "adaptive", j, excite=excite)
 
