@@ -13,7 +13,7 @@ import zlib
 import numpy as np
 import pytest
 
-from server.control.grasp import GraspParams, approach_step
+from server.control.grasp import GraspParams, approach_step, excitation_step
 from server.pipeline.estimator import DisplacementEstimator, StereoObservation
 from server.pipeline.features import extract
 from server.sim.camera_model import Intrinsics
@@ -103,3 +103,49 @@ def test_estimate_errors_by_delta_range(name: str, capsys) -> None:
         )
     assert means["adaptive"] < means["paper"]
     assert means["lsq"] < means["paper"]
+
+
+def test_adaptive_learns_stripes_longer_than_told() -> None:
+    """Stripes 20 % longer than G_l says: lsq's Δ is 20 % short along the gripper's axis, at
+    the reference point D_x · 0.2 = 8 mm; adaptive, given the one move along the axis it asks
+    for, learns the axis' scale and ends within a few per cent of it."""
+    rng = np.random.default_rng(18)
+    longer = GripperGeometry(stripe_length_mm=32.0 * 1.2)
+    params = GraspParams()
+    final: dict[str, list[float]] = {"lsq": [], "adaptive": []}
+    asked = 0
+    for _ in range(4):
+        obj = SceneObject(position=np.array([rng.uniform(260, 320), rng.uniform(-40, 40), 50.0]))
+        head = _random_head(rng, obj.position, rng.uniform(13, 17))
+        o = obj.position + np.array([0.0, 0.0, obj.height / 2])
+        u = o[:2] / np.linalg.norm(o[:2])
+        p = o + np.array([*(-u * rng.uniform(65, 80)), 0.0]) + np.array([0, 10.0, 20.0])
+        angles = {s: aim_angles(head, s, o, AXES) for s in ("left", "right")}
+        renderers = {s: Renderer(768, 576, ImagingParams(), seed=int(rng.integers(1 << 30)))
+                     for s in angles}  # fmt: skip
+        ests = {m: DisplacementEstimator(m) for m in final}
+        for _step in range(6):
+            yaw = math.atan2(p[1], p[0])
+            solids = [*post_solid(obj), body_solid(obj, obj.position, True)]
+            solids += gripper_solids(p, yaw, 0.0, 0.0, 32.0, longer)
+            feats = {}
+            for s, (pan, tilt) in angles.items():
+                img, _ = renderers[s].render(camera(head, s, pan, tilt, AXES), solids)
+                feats[s] = extract(img)
+            obs = StereoObservation(
+                feats["left"], feats["right"], angles["left"], angles["right"], yaw, 32.0
+            )
+            assert obs.complete()
+            est = {m: e.estimate(obs, p) for m, e in ests.items()}
+            step = approach_step(est["adaptive"].displacement, p, params)
+            command = step.command
+            if est["adaptive"].excite is not None:
+                asked += 1
+                command = excitation_step(command, est["adaptive"].excite)
+            p = p + command
+        axis = np.array([*u, 0.0])
+        for m, e in est.items():  # the axis part of Δ at the last look, against the truth
+            final[m].append(abs(float((e.displacement - (o - p + command)) @ axis)))
+    assert asked >= 4  # at least once per approach
+    assert np.mean(final["lsq"]) > 5.0
+    assert np.mean(final["adaptive"]) < 0.3 * np.mean(final["lsq"])
