@@ -1,4 +1,4 @@
-"""``graspd experiment table1 | disturbance``."""
+"""``graspd experiment table1 | disturbance | session``."""
 
 from __future__ import annotations
 
@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from server.experiments.session_cli import add_session_parser
 
 Subparsers = argparse._SubParsersAction  # argparse has no public name for it
 
@@ -64,6 +66,7 @@ def add_experiment_parser(sub: Subparsers[argparse.ArgumentParser], parents: lis
                 "--kinds", default="all", help="comma-separated disturbances, or all (default)"
             )
         k.set_defaults(func=main_experiment)
+    add_session_parser(kinds, parents)
 
 
 def _methods(text: str) -> list[str]:

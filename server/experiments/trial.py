@@ -82,6 +82,30 @@ def reference_point(truth: Truth, d_x_mm: float) -> np.ndarray:
     return np.asarray(o - d_x_mm * u)
 
 
+def daemon_config(method: str, protocol: ProtocolConfig) -> DaemonConfig:
+    """The daemon's config for an experiment: device time 0, frames when the loop looks,
+    the protocol's gains (ours or the baselines'), tolerance and repetitions."""
+    cfg = DaemonConfig()
+    cfg.rig.time_scale = 0.0
+    # Frames when the loop looks, not at 25 per wall second: a trial, its frames' noise
+    # included, is then a function of its seed (CameraConfig.on_demand).
+    cfg.cameras.left.on_demand = cfg.cameras.right.on_demand = True
+    ours = method in ("lsq", "adaptive", "oracle")
+    k_x, k_y, k_z = protocol.gains_ours if ours else protocol.gains
+    cfg.control = ControlConfig(
+        # Off while the operator sets the rig up (the stand moves, the heads are re-aimed by
+        # hand): a loop verging then learns from motion it did not make. The grasp verges.
+        vergence_at_start=False,
+        k_x=k_x,
+        k_y=k_y,
+        k_z=k_z,
+        d_x_mm=protocol.d_x_mm,
+        tolerance_mm=protocol.tolerance_mm,
+        max_repetitions=protocol.max_repetitions,
+    )
+    return cfg
+
+
 async def _ready(sup: Supervisor, timeout: float = 30.0) -> None:
     deadline = time.monotonic() + timeout
     while not sup.snapshot()["ready"]:
@@ -128,24 +152,8 @@ async def _run_trial(
     physics: str | None = None,
 ) -> TrialResult:
     rig = make_rig(spec, physics)
-    cfg = DaemonConfig()
-    cfg.rig.time_scale = 0.0
-    # Frames when the loop looks, not at 25 per wall second: a trial, its frames' noise
-    # included, is then a function of its seed (CameraConfig.on_demand).
-    cfg.cameras.left.on_demand = cfg.cameras.right.on_demand = True
-    ours = method in ("lsq", "adaptive", "oracle")
-    k_x, k_y, k_z = protocol.gains_ours if ours else protocol.gains
-    cfg.control = ControlConfig(
-        # Off while the operator sets the rig up (the stand moves, the heads are re-aimed by
-        # hand): a loop verging then learns from motion it did not make. The grasp verges.
-        vergence_at_start=False,
-        k_x=k_x,
-        k_y=k_y,
-        k_z=k_z,
-        d_x_mm=protocol.d_x_mm,
-        tolerance_mm=protocol.tolerance_mm,
-        max_repetitions=protocol.max_repetitions,
-    )
+    cfg = daemon_config(method, protocol)
+    k_x = cfg.control.k_x
     sup = Supervisor(cfg, build=rig_factory(rig))
     ctl = ControlService(sup)
     ctl.install()
