@@ -94,25 +94,28 @@ def approach_step(displacement: np.ndarray, arm_xyz: np.ndarray, params: GraspPa
 def excitation_step(
     command: np.ndarray,
     axis: np.ndarray,
+    room_mm: float = math.inf,
     min_mm: float = 5.0,
-    teach_mm: float = 12.0,
+    teach_mm: float = 10.0,
     probe_mm: float = 15.0,
 ) -> np.ndarray:
     """The move that shows a learning estimate the gripper's ``axis`` (unit, robot frame,
     toward the object) alone, or ``command`` itself (the same object) for now.
 
     Eq 8's part along the axis goes first when it is long enough to teach (``teach_mm``:
-    shorter moves are mostly the arm's quantisation); else, once the rest of the step is
-    done (the gripper level with the reference point, in the middle of the views), a probe
-    of ``probe_mm`` back along the axis, away from the object, which the next steps undo.
+    shorter moves teach little against the arm's quantisation); else, once the rest of the
+    step is done (the gripper level with the reference point), a probe back along the axis,
+    away from the object, which the next steps undo: ``probe_mm``, or as far as the views
+    leave room for (``room_mm``, from the images), or none if that is under ``min_mm``.
     Never forward beyond the step: with stripes shorter than told the estimate is too long,
     and a probe toward the object could reach it."""
     along = float(command @ axis) * axis
     rest = command - along
     if float(np.linalg.norm(along)) >= teach_mm:
         return np.asarray(along) if float(np.linalg.norm(rest)) >= min_mm else command
-    if float(np.linalg.norm(rest)) < min_mm:
-        return np.asarray(-probe_mm * axis)
+    probe = min(probe_mm, room_mm)
+    if float(np.linalg.norm(rest)) < min_mm and probe >= min_mm:
+        return np.asarray(-probe * axis)
     return command
 
 

@@ -446,7 +446,7 @@ class GraspLoop:
             step = approach_step(est.displacement, xyz, p)
             command, reached = step.command, step.reached
             if est.excite is not None:  # the method asks to see one direction alone
-                command = excitation_step(command, est.excite)
+                command = excitation_step(command, est.excite, est.excite_room_mm)
                 reached = reached and command is step.command
             record.final_error_mm = step.error.tolist()
             entry = {

@@ -16,6 +16,7 @@ from server.pipeline.paper import CameraView, paper_displacement
 METHODS = ("paper", "lsq", "adaptive")
 IMAGE_CENTRE = np.array([384.0, 288.0, 384.0, 288.0])
 """Where the optical axes are taken to meet the images (both cameras, u v u v)."""
+VIEW_MARGIN_PX = 16.0
 
 
 @dataclass(frozen=True)
@@ -75,6 +76,28 @@ class Estimate:
     excite: np.ndarray | None = None
     """A direction (unit, robot frame) whose part of the next step the method asks to be
     moved alone: it learns from the moves and this direction's image motion is unsure."""
+    excite_room_mm: float = math.inf
+    """How far back along ``excite`` the gripper can go and stay well inside both views."""
+
+
+def view_room_mm(obs: StereoObservation, j: np.ndarray, direction: np.ndarray) -> float:
+    """How far P can move along ``direction`` (mm) by J before the stripes' ends (half a
+    stripe's image length from P) come within ``VIEW_MARGIN_PX`` of a border in either
+    image: the stripes must stay whole in view for the next look to find the gripper."""
+    room = math.inf
+    size = 2 * IMAGE_CENTRE[:2]
+    for k, f in enumerate((obs.left, obs.right)):
+        g = f.gripper
+        assert g is not None
+        v = j[2 * k : 2 * k + 2] @ direction  # px per mm
+        for i in range(2):
+            reach = g.g_l / 2 + VIEW_MARGIN_PX
+            lo, hi = reach, size[i] - reach
+            if v[i] < -1e-9:
+                room = min(room, max(0.0, (g.p[i] - lo) / -v[i]))
+            elif v[i] > 1e-9:
+                room = min(room, max(0.0, (hi - g.p[i]) / v[i]))
+    return room
 
 
 class Estimator(Protocol):
@@ -157,11 +180,12 @@ class DisplacementEstimator:
         # as D_x along the axis, so the final error is D_x times that column's error. Until
         # the moves have measured it, the loop is asked (six looks at most) to move along
         # the axis alone (control.grasp.excitation_step).
-        excite = None
         if self.learner.confidence[0] < self.excite_below and self._asked < 6:
             self._asked += 1
-            excite = heading(yaw)[:, 0]
-        return Estimate(displacement, "adaptive", j, excite=excite)
+            axis = heading(yaw)[:, 0]
+            room = view_room_mm(obs, j, -axis)
+            return Estimate(displacement, "adaptive", j, excite=axis, excite_room_mm=room)
+        return Estimate(displacement, "adaptive", j)
 
     def cameras_moved(self) -> None:
         """The heads moved (vergence): P − O is measured against the object, so the pairing
