@@ -18,6 +18,9 @@ def test_the_axis_part_goes_alone_when_it_is_long_enough() -> None:
     np.testing.assert_array_equal(excitation_step(step, AXIS), [20.0, 0.0, 0.0])
     along = np.array([20.0, 1.0, -1.0])  # along the axis already: as it is
     assert excitation_step(along, AXIS) is along
+    back = np.array([-20.0, -10.0, -30.0])  # back, alone, only if the views have room
+    np.testing.assert_array_equal(excitation_step(back, AXIS, room_mm=25.0), [-20.0, 0.0, 0.0])
+    assert excitation_step(back, AXIS, room_mm=15.0) is back
 
 
 def test_a_short_axis_part_waits_for_the_rest_then_probes_backward() -> None:

@@ -103,15 +103,18 @@ def excitation_step(
     toward the object) alone, or ``command`` itself (the same object) for now.
 
     Eq 8's part along the axis goes first when it is long enough to teach (``teach_mm``:
-    shorter moves teach little against the arm's quantisation); else, once the rest of the
+    shorter moves teach little against the arm's quantisation) and, if it goes back, the
+    views leave room for it alone (``room_mm``, from the images); else, once the rest of the
     step is done (the gripper level with the reference point), a probe back along the axis,
     away from the object, which the next steps undo: ``probe_mm``, or as far as the views
-    leave room for (``room_mm``, from the images), or none if that is under ``min_mm``.
+    leave room for, or none if that is under ``min_mm``.
     Never forward beyond the step: with stripes shorter than told the estimate is too long,
     and a probe toward the object could reach it."""
     along = float(command @ axis) * axis
     rest = command - along
-    if float(np.linalg.norm(along)) >= teach_mm:
+    n_along = float(np.linalg.norm(along))
+    backward = float(command @ axis) < 0.0
+    if n_along >= teach_mm and not (backward and n_along > room_mm):
         return np.asarray(along) if float(np.linalg.norm(rest)) >= min_mm else command
     probe = min(probe_mm, room_mm)
     if float(np.linalg.norm(rest)) < min_mm and probe >= min_mm:

@@ -81,9 +81,9 @@ class Estimate:
 
 
 def view_room_mm(obs: StereoObservation, j: np.ndarray, direction: np.ndarray) -> float:
-    """How far P can move along ``direction`` (mm) by J before the stripes' ends (half a
-    stripe's image length from P) come within ``VIEW_MARGIN_PX`` of a border in either
-    image: the stripes must stay whole in view for the next look to find the gripper."""
+    """How far P can move along ``direction`` (mm) by J before the stripes' corners come
+    within ``VIEW_MARGIN_PX`` of a border in either image: the stripes must stay whole in
+    view for the next look to find the gripper."""
     room = math.inf
     size = 2 * IMAGE_CENTRE[:2]
     for k, f in enumerate((obs.left, obs.right)):
@@ -91,7 +91,9 @@ def view_room_mm(obs: StereoObservation, j: np.ndarray, direction: np.ndarray) -
         assert g is not None
         v = j[2 * k : 2 * k + 2] @ direction  # px per mm
         for i in range(2):
-            reach = g.g_l / 2 + VIEW_MARGIN_PX
+            # The stripes' parallelogram's corners: P ± g_l/2 along α ± g_w/2 along β.
+            reach = (g.g_l * abs(g.axis_dir[i]) + g.g_w * abs(g.lateral_dir[i])) / 2
+            reach += VIEW_MARGIN_PX
             lo, hi = reach, size[i] - reach
             if v[i] < -1e-9:
                 room = min(room, max(0.0, (g.p[i] - lo) / -v[i]))
