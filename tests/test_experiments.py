@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from server.cli import main
+from server.control.grasp import Outcome
 from server.experiments.report import summarise
 from server.experiments.runner import Job, run_jobs
 from server.experiments.scenario import Scenario, load_scenario, sample_trial, trials
@@ -135,3 +136,31 @@ def _burn(seconds: float) -> None:
     end = _time.monotonic() + seconds
     while _time.monotonic() < end:
         pass
+
+
+def test_baseline_names_the_method_the_paired_tests_compare_with(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "t1.json"
+    code = main(["experiment", "table1", "--trials-per-range", "1", "--method", "lsq,adaptive",
+                 "--baseline", "lsq", "--json", str(out)])  # fmt: skip
+    assert code == 0
+    assert "p: paired against lsq" in capsys.readouterr().out
+    doc = json.loads(out.read_text())
+    rows = {r["method"]: r for r in doc["rows"] if r["delta_range_deg"] == [0, 5]}
+    assert rows["lsq"]["vs_baseline"] is None and rows["adaptive"]["vs_baseline"]["pairs"] == 1
+    assert main(["experiment", "table1", "--baseline", "nope"]) == 2
+
+
+def test_session_runs_grasps_on_one_daemon_warm_and_cold(tmp_path: Path, capsys) -> None:
+    out, one_range = tmp_path / "s.json", tmp_path / "one.toml"
+    one_range.write_text("[protocol]\ndelta_ranges_deg = [[13, 17]]\n")
+    code = main(["experiment", "session", "--sessions-per-range", "1", "--grasps", "2",
+                 "--method", "adaptive", "--cold", "--scenario", str(one_range),
+                 "--json", str(out)])  # fmt: skip
+    assert code == 0
+    assert "adaptive warm" in capsys.readouterr().out
+    grasps = json.loads(out.read_text())["grasps"]
+    assert {(g["warm"], g["grasp"]) for g in grasps} == {(w, k) for w in (True, False)
+                                                         for k in (1, 2)}  # fmt: skip
+    outcomes = {o.value for o in Outcome}
+    assert all(g["outcome"] in outcomes for g in grasps), grasps
+    assert any(g["success"] and g["repetitions"] >= 1 for g in grasps), grasps
