@@ -10,6 +10,7 @@ apart from the search memory's (which every method has).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -21,6 +22,8 @@ from server.daemon.control import ControlService
 from server.daemon.supervisor import Supervisor
 from server.devices import names
 from server.devices.arm.base import ArmBase
+from server.devices.arm.kinematics import ArmGeometry, in_workspace
+from server.devices.errors import LimitError
 from server.devices.stand.base import StandBase
 from server.experiments.scenario import ProtocolConfig, TrialSpec
 from server.experiments.trial import _ready, daemon_config, make_rig, reference_point
@@ -45,13 +48,19 @@ class GraspResult:
 
 
 def _next_start(obj: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Behind the object (toward the base), off to one side and above, as sample_trial."""
+    """Behind the object (toward the base), off to one side and above, as sample_trial:
+    a pose the arm can take."""
     u = obj[:2] / np.linalg.norm(obj[:2])
-    radial, lateral = rng.uniform(50, 90), rng.uniform(-25, 25)
-    return np.array(
-        [obj[0] - radial * u[0] - lateral * u[1], obj[1] - radial * u[1] + lateral * u[0],
-         obj[2] + 5.0 + rng.uniform(5, 40)]
-    )  # fmt: skip
+    geom = ArmGeometry()
+    for _ in range(100):
+        radial, lateral = rng.uniform(50, 90), rng.uniform(-25, 25)
+        start = np.array(
+            [obj[0] - radial * u[0] - lateral * u[1], obj[1] - radial * u[1] + lateral * u[0],
+             obj[2] + 5.0 + rng.uniform(5, 40)]
+        )  # fmt: skip
+        if in_workspace(geom, (*(float(c) for c in start), 0.0, 0.0))[0]:
+            break
+    return start
 
 
 async def run_session(
@@ -85,8 +94,12 @@ async def run_session(
                 obj = obj0 + np.array([20 * math.cos(a), 20 * math.sin(a), 0.0])
                 rig.place_object(float(obj[0]), float(obj[1]), float(obj[2]))
                 x, y, z = (float(c) for c in _next_start(obj, rng))
-                await arm.move_to(x, y, max(z, arm.pose()["z_mm"] or 0.0) + 40.0)  # over it
-                await arm.move_to(x, y, z)
+                try:
+                    with contextlib.suppress(LimitError):  # over it, where the arm reaches
+                        await arm.move_to(x, y, max(z, arm.pose()["z_mm"] or 0.0) + 40.0)
+                    await arm.move_to(x, y, z)
+                except LimitError:
+                    break  # the operator cannot set the next grasp up: the session ends
             if not warm:
                 ctl.model.forget()
             at_loop_end.clear()
@@ -106,6 +119,9 @@ async def run_session(
             )  # fmt: skip
             if sup.snapshot()["ready"] is False:
                 break  # a fault latched: the session ends here
+    except Exception as e:  # a set-up that breaks ends its session, not the run
+        out.append(GraspResult(spec.seed, spec.delta_range, method, warm, len(out) + 1,
+                               f"error: {type(e).__name__}: {e}", False, None, 0))  # fmt: skip
     finally:
         await ctl.close()
         await sup.close()
