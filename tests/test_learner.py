@@ -59,11 +59,11 @@ def test_with_little_data_it_leans_on_the_model() -> None:
     rng = np.random.default_rng(2)
     learner = ModelLearner()
     j = _j_model(rng)
-    move = np.array([5.0, 0.0, 0.0])
-    learner.observe(j, 0.0, move, _truth(j, 0.0, np.diag([0.5, 1, 1])) @ move)
+    move = np.array([4.0, 0.0, 0.0])
+    assert learner.observe(j, 0.0, move, _truth(j, 0.0, np.diag([0.8, 1, 1])) @ move)
     # One short move along the axis: a pull toward the data, not the whole way, and the
     # columns it did not excite stay at the model.
-    assert 0.5 < learner.a[0, 0] < 0.95
+    assert 0.81 < learner.a[0, 0] < 0.95
     np.testing.assert_allclose(learner.a[:, 1:], np.eye(3)[:, 1:], atol=1e-6)
     assert learner.confidence[0] > learner.confidence[1] == learner.confidence[2] == 0.0
 

@@ -63,8 +63,10 @@ class ModelLearner:
     min_move_mm: float = 2.0
     """Shorter moves are mostly the arm's quantisation: they teach nothing."""
     outlier_ratio: float = 0.35
-    """A move whose image motion the fit misses by more than this fraction of the motion
-    (after a few moves have fixed the fit) is an outlier."""
+    """A move whose image motion the fit (from the first move on: the model, or the warm
+    start) misses by more than this fraction of the motion is an outlier: the object moved
+    under it, a frame was mis-segmented. A model off by more than this (stripes a third
+    longer than told) is never corrected: the estimate stays the model's."""
     reset_after_outliers: int = 3
     """This many outliers in a row: the rig changed; start again from the model."""
     a: np.ndarray = field(default_factory=lambda: np.eye(3))
@@ -122,7 +124,7 @@ class ModelLearner:
         predicted = rows @ self.a.reshape(-1)
         miss = float(np.linalg.norm(dsep_px - predicted))
         scale = max(float(np.linalg.norm(dsep_px)), float(np.linalg.norm(predicted)), 1e-9)
-        if self.accepted >= 3 and miss > self.outlier_ratio * scale:
+        if miss > self.outlier_ratio * scale:
             self.rejected += 1
             self._outliers_in_a_row += 1
             if self._outliers_in_a_row >= self.reset_after_outliers:
