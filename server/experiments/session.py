@@ -1,10 +1,10 @@
 """Sessions: several grasps on one daemon, the object put somewhere else between them.
 
-What a session carries from one grasp to the next (the search memory, adaptive's learnt
-model) is the daemon's own; the experimenter only moves the object, opens the jaws and puts
-the arm back behind the object, as an operator would. ``warm=False`` makes adaptive forget
-what it learnt before each grasp, so that the warm start's share of any gain is measured
-apart from the search memory's (which every method has).
+What a session carries from one grasp to the next here is adaptive's learnt model (the
+daemon's own); the experimenter moves the object, opens the jaws and puts the arm back
+behind the object, as an operator would, and clears the search memory, so that every grasp
+starts as the first did. ``warm=False`` makes adaptive forget what it learnt before each
+grasp: the same grasps without the warm start.
 """
 
 from __future__ import annotations
@@ -100,6 +100,10 @@ async def run_session(
                     await arm.move_to(x, y, z)
                 except LimitError:
                     break  # the operator cannot set the next grasp up: the session ends
+            # Each grasp from the operator's start pose: the search memory would send the
+            # arm to where the last grasp ended, before the old object (now 20 mm off, the
+            # gripper then in its way), and the grasps would differ by more than the model.
+            ctl.search_memory.forget()
             if not warm:
                 ctl.model.forget()
             at_loop_end.clear()
