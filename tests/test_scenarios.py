@@ -91,3 +91,11 @@ async def test_the_controller_is_told_the_nominal_jaws() -> None:
     finally:
         await ctl.close()
         await sup.close()
+
+
+def test_exact_model_errors_are_the_same_in_every_trial() -> None:
+    sc = load_scenario(Path(__file__).parent.parent / "scenarios" / "model_errors.toml")
+    assert sc.model.exact
+    for spec in trials(sc, 3, 1):
+        assert spec.gripper.stripe_length_mm == pytest.approx(32.0 * 1.2)
+        assert spec.gripper.stripe_width_mm == pytest.approx(4.0 * 1.1)
