@@ -356,3 +356,11 @@ def test_the_moved_object_disturbance_keeps_the_trials_object(tmp_path: Path) ->
     assert after.shape == "box" and rig.backend.objects[0].size_mm[0] == 18.0
     moved = np.subtract(after.base_mm[:2], before.base_mm[:2])
     assert float(np.hypot(*moved)) == pytest.approx(15.0, abs=0.5)
+
+
+def test_exact_model_errors_are_the_same_in_every_trial() -> None:
+    sc = load_scenario(Path(__file__).parent.parent / "scenarios" / "model_errors.toml")
+    assert sc.model.exact
+    for spec in trials(sc, 3, 1):
+        assert spec.gripper.stripe_length_mm == pytest.approx(32.0 * 1.2)
+        assert spec.gripper.stripe_width_mm == pytest.approx(4.0 * 1.1)

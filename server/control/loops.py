@@ -34,6 +34,7 @@ from server.control.grasp import (
     approach_step,
     ballistic_plan,
     cycling_at_best,
+    excitation_step,
 )
 from server.control.search import between, steer
 from server.control.target import TargetTrack, match, other, pick
@@ -51,6 +52,7 @@ from server.pipeline.estimator import (
     StereoObservation,
 )
 from server.pipeline.features import FeatureParams, ImageFeatures, extract
+from server.pipeline.learner import ModelLearner
 
 log = logging.getLogger("graspd.control")
 SIDES = ("left", "right")
@@ -306,11 +308,14 @@ def _blob_near(blobs: list[Any], point: np.ndarray, radius: float, lo: float, hi
     )
 
 
-def make_estimator(method: str, stripe_length_mm: float = 32.0) -> Estimator:
-    """The estimate by name: ours (paper, lsq, adaptive) or the Broyden baseline."""
+def make_estimator(
+    method: str, stripe_length_mm: float = 32.0, learner: ModelLearner | None = None
+) -> Estimator:
+    """The estimate by name: ours (paper, lsq, adaptive) or the Broyden baseline.
+    ``learner``: adaptive's model corrections, kept by the caller across grasps."""
     if method == "broyden":
         return BroydenEstimator()
-    return DisplacementEstimator(method, stripe_length_mm)
+    return DisplacementEstimator(method, stripe_length_mm, learner=learner)
 
 
 class GraspLoop:
@@ -326,12 +331,13 @@ class GraspLoop:
         listener: Listener | None = None,
         estimator: Estimator | None = None,
         memory: SearchMemory | None = None,
+        learner: ModelLearner | None = None,
     ) -> None:
         self.rig = rig
         self.memory = memory if memory is not None else SearchMemory()
         self.vergence = vergence
         self.params = params or GraspParams()
-        self.estimator = estimator or make_estimator(method, self.params.stripe_length_mm)
+        self.estimator = estimator or make_estimator(method, self.params.stripe_length_mm, learner)
         self.features = features or FeatureParams()
         self.listener = listener
         self.fault_reason: str | None = None
@@ -563,9 +569,19 @@ class GraspLoop:
                 feats = await look(self.rig, time.monotonic(), self.features)
                 continue
             step = approach_step(est.displacement, xyz, p)
+            command, reached = step.command, step.reached
+            if est.excite is not None:  # the method asks to see one direction alone
+                command = excitation_step(command, est.excite, est.excite_room_mm)
+                reached = reached and command is step.command
             error = float(np.max(np.abs(step.error)))
-            settled = not step.reached and cycling_at_best(visits, xyz, error, p.revisit_mm)
-            visits.append((xyz, error))
+            excited = command is not step.command
+            settled = (
+                not reached and not excited and cycling_at_best(visits, xyz, error, p.revisit_mm)
+            )
+            if excited:  # a probe and its undoing are no cycle: the estimate is learning
+                visits.clear()
+            else:
+                visits.append((xyz, error))
             record.final_error_mm = step.error.tolist()
             entry = {
                 "repetition": rep,
@@ -573,19 +589,19 @@ class GraspLoop:
                 "arm_mm": xyz.tolist(),
                 "estimate_mm": est.displacement.tolist(),
                 "error_mm": step.error.tolist(),
-                "command_mm": step.command.tolist(),
-                "reached": step.reached,
+                "command_mm": command.tolist(),
+                "reached": reached,
                 "compute_ms": (time.monotonic() - t0) * 1000,
             }
             record.repetitions.append(entry)
             self._emit(GraspRepetition(record.id, **entry))
             if settled:
                 log.info("grasp=%s event=settled error_mm=%.2f (the arm cycles)", record.id, error)
-            if step.reached or settled:
+            if reached or settled:
                 self._phase(record, "grasping")
                 await self._ballistic(xyz, est.displacement, feats)
                 return
-            await self._move_by(step.command)
+            await self._move_by(command)
             t_stop = time.monotonic()
             feats = await look(self.rig, t_stop, self.features)
             # The outer verging loop: re-centre if the object drifted (paper, section 6).

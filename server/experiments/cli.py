@@ -1,4 +1,4 @@
-"""``graspd experiment table1 | disturbance | gains``."""
+"""``graspd experiment table1 | disturbance | gains | session``."""
 
 from __future__ import annotations
 
@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from server.experiments.session_cli import add_session_parser
 
 Subparsers = argparse._SubParsersAction  # argparse has no public name for it
 
@@ -47,6 +49,12 @@ def add_experiment_parser(sub: Subparsers[argparse.ArgumentParser], parents: lis
             help="each method's tuned gain, from `graspd experiment gains --out FILE`"
             " (default: scenarios/gains.toml, the project's measured one)",
         )
+        k.add_argument(
+            "--baseline",
+            default="paper",
+            metavar="METHOD",
+            help="the method the paired tests compare every other with (default paper)",
+        )
         k.add_argument("--json", metavar="PATH", help="write summary and every trial here")
         k.add_argument("--plot", metavar="DIR", help="write approach curves (PNG) here")
         k.add_argument("--workers", type=int, default=1, metavar="K", help="local worker processes")
@@ -68,6 +76,7 @@ def add_experiment_parser(sub: Subparsers[argparse.ArgumentParser], parents: lis
     from server.experiments.gains_cli import add_gains_parser
 
     add_gains_parser(kinds, parents)
+    add_session_parser(kinds, parents)
 
 
 def _methods(text: str) -> list[str]:
@@ -117,6 +126,8 @@ def main_experiment(args: argparse.Namespace) -> int:
         print(f"graspd: {e}", file=sys.stderr)
         return 2
     methods = _methods(args.method)
+    if args.baseline not in ALL:
+        print(f"graspd: unknown --baseline {args.baseline!r}; choose from {ALL}", file=sys.stderr)
     from server.experiments.gains_cli import resolve_gains
 
     try:
@@ -220,7 +231,7 @@ def _sweep(
         return 130 if isinstance(e, KeyboardInterrupt) else 1
     wall = time.monotonic() - t0
     finished = [r for r in results if r is not None]
-    summary = summarise(finished)
+    summary = summarise(finished, args.baseline)
     title = "Table 1" if args.experiment == "table1" else "Disturbance runs"
     print(table(summary, f"{title} on the simulated rig (seed {args.seed})"))
     print()

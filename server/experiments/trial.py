@@ -10,7 +10,7 @@ import asyncio
 import math
 import time
 from dataclasses import asdict, dataclass, field, replace
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -99,6 +99,39 @@ def reference_point(truth: Truth, d_x_mm: float) -> np.ndarray:
     return np.asarray(o - d_x_mm * u)
 
 
+def daemon_config(
+    kind: Literal["paper", "so101"], protocol: ProtocolConfig, gain: float
+) -> DaemonConfig:
+    """The daemon's config for an experiment on rig ``kind``: device time 0, frames when the
+    loop looks, the gain K, the protocol's tolerance and repetitions."""
+    cfg = DaemonConfig(rig=RigConfig(kind=kind), devices=default_devices(kind))
+    cfg.rig.time_scale = 0.0
+    # Frames when the loop looks, not at 25 per wall second: a trial, its frames' noise
+    # included, is then a function of its seed (CameraConfig.on_demand).
+    cfg.cameras.left.on_demand = cfg.cameras.right.on_demand = True
+    # Device time stands still, so a reply is late only by the wall time the simulator's
+    # work takes, which a loaded machine stretches past the hardware's 2 s: a hang detector
+    # only, loose enough that the load cannot decide a trial.
+    for name, dev in cfg.devices.items():
+        if hasattr(dev, "timeout_s"):
+            cfg.devices[name] = replace(dev, timeout_s=max(dev.timeout_s, TRIAL_REPLY_TIMEOUT_S))
+    for cam in (cfg.cameras.left, cfg.cameras.right):
+        cam.frame_timeout_s = max(cam.frame_timeout_s, TRIAL_REPLY_TIMEOUT_S)
+    cfg.control = ControlConfig(
+        # Off while the operator sets the rig up (the stand moves, the heads are re-aimed by
+        # hand): a loop verging then learns from motion it did not make. The grasp verges.
+        vergence_at_start=False,
+        k_x=gain,
+        k_y=gain,
+        k_z=gain,
+        d_x_mm=protocol.d_x_mm,
+        tolerance_mm=protocol.tolerance_mm,
+        max_repetitions=protocol.max_repetitions,
+        watchdog_stall_s=3 * TRIAL_REPLY_TIMEOUT_S,
+    )
+    return cfg
+
+
 async def _ready(sup: Supervisor, timeout: float = 30.0) -> None:
     deadline = time.monotonic() + timeout
     while not sup.snapshot()["ready"]:
@@ -152,32 +185,7 @@ async def _run_trial(
     physics: str | None = None,
 ) -> TrialResult:
     rig = make_rig(spec, physics)
-    kind = spec.rig.kind
-    cfg = DaemonConfig(rig=RigConfig(kind=kind), devices=default_devices(kind))
-    cfg.rig.time_scale = 0.0
-    # Frames when the loop looks, not at 25 per wall second: a trial, its frames' noise
-    # included, is then a function of its seed (CameraConfig.on_demand).
-    cfg.cameras.left.on_demand = cfg.cameras.right.on_demand = True
-    # Device time stands still, so a reply is late only by the wall time the simulator's
-    # work takes, which a loaded machine stretches past the hardware's 2 s: a hang detector
-    # only, loose enough that the load cannot decide a trial.
-    for name, dev in cfg.devices.items():
-        if hasattr(dev, "timeout_s"):
-            cfg.devices[name] = replace(dev, timeout_s=max(dev.timeout_s, TRIAL_REPLY_TIMEOUT_S))
-    for cam in (cfg.cameras.left, cfg.cameras.right):
-        cam.frame_timeout_s = max(cam.frame_timeout_s, TRIAL_REPLY_TIMEOUT_S)
-    cfg.control = ControlConfig(
-        # Off while the operator sets the rig up (the stand moves, the heads are re-aimed by
-        # hand): a loop verging then learns from motion it did not make. The grasp verges.
-        vergence_at_start=False,
-        k_x=gain,
-        k_y=gain,
-        k_z=gain,
-        d_x_mm=protocol.d_x_mm,
-        tolerance_mm=protocol.tolerance_mm,
-        max_repetitions=protocol.max_repetitions,
-        watchdog_stall_s=3 * TRIAL_REPLY_TIMEOUT_S,
-    )
+    cfg = daemon_config(spec.rig.kind, protocol, gain)
     sup = Supervisor(cfg, build=rig_factory(rig))
     ctl = ControlService(sup)
     ctl.install()

@@ -47,7 +47,7 @@ def heading(yaw: float) -> np.ndarray:
 
 @dataclass
 class ModelLearner:
-    prior_weight: float = 0.5
+    prior_weight: float = 0.1
     """Confidence in what the model may well have wrong: its scales (A's diagonal = 1: the
     told G_l and spacing, the z column's size) and the z column's direction (A[0:2, 2] =
     0: the z column comes from pan and tilt, which a bumped head falsifies). As much
@@ -63,8 +63,10 @@ class ModelLearner:
     min_move_mm: float = 2.0
     """Shorter moves are mostly the arm's quantisation: they teach nothing."""
     outlier_ratio: float = 0.35
-    """A move whose image motion the fit misses by more than this fraction of the motion
-    (after a few moves have fixed the fit) is an outlier."""
+    """A move whose image motion the fit (from the first move on: the model, or the warm
+    start) misses by more than this fraction of the motion is an outlier: the object moved
+    under it, a frame was mis-segmented. A model off by more than this (stripes a third
+    longer than told) is never corrected: the estimate stays the model's."""
     reset_after_outliers: int = 3
     """This many outliers in a row: the rig changed; start again from the model."""
     a: np.ndarray = field(default_factory=lambda: np.eye(3))
@@ -95,11 +97,15 @@ class ModelLearner:
 
     @property
     def confidence(self) -> np.ndarray:
-        """Per axis (axis, lateral, up), for its scale A[k, k]: the moves' evidence against
-        the prior's, as a fraction in 0..1 (0: only the model speaks; near 1: the moves)."""
+        """Per axis (axis, lateral, up), for its scale A[k, k]: how much the moves have
+        narrowed it beyond the prior, 1 − posterior variance / prior variance, in 0..1 (0:
+        only the model speaks; near 1: the moves). The posterior's, not the evidence's
+        diagonal: a move mostly down and sideways with a little along the axis does not
+        pin the axis' scale, as the z column's direction can explain the same motion."""
+        prior = self._prior()
         scales = [4 * k for k in range(3)]  # vec(A)'s diagonal entries A[k, k]
-        info = np.diag(self._info)[scales]
-        return np.asarray(info / (info + self._prior()[scales]))
+        posterior = np.linalg.inv(self._info + np.diag(prior))
+        return np.asarray(np.clip(1.0 - np.diag(posterior)[scales] * prior[scales], 0.0, 1.0))
 
     # -- learning -----------------------------------------------------------------------
 
@@ -118,7 +124,7 @@ class ModelLearner:
         predicted = rows @ self.a.reshape(-1)
         miss = float(np.linalg.norm(dsep_px - predicted))
         scale = max(float(np.linalg.norm(dsep_px)), float(np.linalg.norm(predicted)), 1e-9)
-        if self.accepted >= 3 and miss > self.outlier_ratio * scale:
+        if miss > self.outlier_ratio * scale:
             self.rejected += 1
             self._outliers_in_a_row += 1
             if self._outliers_in_a_row >= self.reset_after_outliers:
