@@ -453,8 +453,17 @@ class GraspLoop:
         if self._seen(feats):
             return feats
         here = self._arm_xyz()
+        # Free-running cameras have frames while the arm moves; on-demand ones (the
+        # experiments' reproducible mode) render only when a look asks, so each move is
+        # looked at from its end, and a trial stays a function of its seed.
+        watch = not any(c.config.on_demand for c in self.rig.cameras.values())
         for xyz in self.rig.arm.search_poses():
-            feats = await self._watched_move(here, np.array(xyz))
+            if watch:
+                feats = await self._watched_move(here, np.array(xyz))
+            else:
+                with contextlib.suppress(GraspError):  # out of reach: on from where it is
+                    await self._move_to(np.array(xyz))
+                feats = await look(self.rig, time.monotonic(), self.features)
             here = self._arm_xyz()
             if self._seen(feats):
                 return feats
