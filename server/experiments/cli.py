@@ -128,6 +128,7 @@ def main_experiment(args: argparse.Namespace) -> int:
     methods = _methods(args.method)
     if args.baseline not in ALL:
         print(f"graspd: unknown --baseline {args.baseline!r}; choose from {ALL}", file=sys.stderr)
+        return 2
     from server.experiments.gains_cli import resolve_gains
 
     try:
