@@ -79,8 +79,16 @@ def approach_step(displacement: np.ndarray, arm_xyz: np.ndarray, params: GraspPa
     """Eq 8 toward the reference point D_x before the object, along the gripper's axis."""
     u = radial(arm_xyz + displacement)
     error = displacement - params.d_x_mm * u
+    # An object low on the table puts the reference point below the lowest P allowed: aim
+    # at that floor instead, or z would never come within tolerance (the grasp then closes
+    # the jaws round the object's upper part, as ``ballistic_plan`` clamps too).
+    floor = params.z_min_mm - float(arm_xyz[2])
+    low = float(error[2]) < floor
+    error[2] = max(float(error[2]), floor)
     reached = bool(np.all(np.abs(error) <= params.tolerance_mm))
     cmd = control_step(displacement, params.gains, params.d_x_mm, u)
+    if low:
+        cmd[2] = params.gains[2] * error[2]  # eq 8's z toward the floor, not below it
     small = (np.abs(cmd) < params.min_step_mm) & (np.abs(error) > params.tolerance_mm)
     cmd = np.where(small, error, cmd)
     n = float(np.linalg.norm(cmd))

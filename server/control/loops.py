@@ -32,6 +32,7 @@ from server.control.grasp import (
     approach_step,
     ballistic_plan,
 )
+from server.control.place import Grip
 from server.control.vergence import CameraVergence, scan_pattern
 from server.devices.arm.base import ArmBase
 from server.devices.camera.base import CameraBase
@@ -290,6 +291,8 @@ class GraspLoop:
         self.cancel_requested = False
         """Set when a cancel begins: a command dropped at its gate from then on is the
         cancel's doing, not a fault."""
+        self.grip: Grip | None = None
+        """Where the object sits in the jaws, once the lift's check saw it go up."""
 
     def _emit(self, event: GraspEvent) -> None:
         if self.listener is not None:
@@ -500,24 +503,33 @@ class GraspLoop:
         await self.rig.arm.close_jaw()
         await self._move_to(plan.lift)
         after = await look(self.rig, time.monotonic(), self.features)
-        # Held: in both images a bright blob sits where the lift carried the object. (Held
-        # between the jaws it may merge with the stripes; left behind, only the stripes are
-        # near that point, a stripe's half-spacing away.)
+        # Held: a bright blob sits where the lift carried the object; or, held low between
+        # the jaws, it merged with a stripe: a blob near the lifted gripper as large as a
+        # stripe and most of the object together, and nothing is left where it was. Left
+        # behind, only the stripes are near the lifted point, a stripe's half-spacing away.
         lift_img = jac @ (plan.lift - plan.grasp)
+        p_img = jac @ (plan.lift - xyz)  # P's image motion from the last look to the lift
         for k, s in enumerate(SIDES):
-            obj_before = feats[s].obj
-            if obj_before is None:
+            obj_before, g = feats[s].obj, feats[s].gripper
+            if obj_before is None or g is None:
                 continue
-            target = obj_before.o + lift_img[2 * k : 2 * k + 2]
-            g = feats[s].gripper
-            radius = 0.3 * (g.g_w if g is not None else 40.0)
+            shift = lift_img[2 * k : 2 * k + 2]
             g_after = after[s].gripper
             stripes = {b.label for b in g_after.stripes} if g_after is not None else set()
-            near = [
-                b for b in after[s].blobs
-                if b.label not in stripes
-                and b.area >= 0.4 * obj_before.area
-                and float(np.hypot(b.centroid[0] - target[0], b.centroid[1] - target[1])) < radius
-            ]  # fmt: skip
-            if not near:
+            blobs = [b for b in after[s].blobs if b.area >= 0.4 * obj_before.area]
+            apart = [b for b in blobs if b.label not in stripes]
+            merged = max(b.area for b in g.stripes) + 0.4 * obj_before.area
+            if not _near(apart, obj_before.o + shift, 0.3 * g.g_w) and (
+                _near(apart, obj_before.o, 0.3 * g.g_w)
+                or not _near(
+                    [b for b in blobs if b.area >= merged], g.p + p_img[2 * k : 2 * k + 2], g.g_w
+                )
+            ):
                 raise GraspError(Outcome.FAILED, f"the object was not held after the lift ({s})")
+        self.grip = Grip(
+            "", plan.grasp, xyz + displacement, size if size is not None else 2 * p.jaw_open_mm
+        )
+
+
+def _near(blobs: list[Any], at: np.ndarray, radius: float) -> bool:
+    return any(float(np.hypot(*(np.asarray(b.centroid) - at))) < radius for b in blobs)
