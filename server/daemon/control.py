@@ -14,13 +14,17 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import logging
+import math
 from collections import OrderedDict
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+
 from server.control.events import GraspStarted
-from server.control.grasp import GraspParams
+from server.control.grasp import GraspParams, Outcome
 from server.control.loops import (
     ALL_METHODS,
     GraspLoop,
@@ -29,15 +33,17 @@ from server.control.loops import (
     SearchMemory,
     VergenceLoop,
 )
+from server.control.place import Grip, PlaceParams, place_plan
+from server.control.placing import PlaceLoop, PlaceRecord
 from server.daemon.config import ControlConfig
 from server.daemon.supervisor import Supervisor
 from server.daemon.watchdog import Watchdog
 from server.devices import names
 from server.devices.arm.base import ArmBase
 from server.devices.camera.base import CameraBase
-from server.devices.errors import NotReady
+from server.devices.errors import LimitError, NotReady
 from server.devices.events import DeviceState, StateEvent
-from server.devices.ownership import GRASP, VERGENCE, DeviceBusy, current_owner
+from server.devices.ownership import GRASP, PLACE, VERGENCE, DeviceBusy, current_owner
 from server.devices.ptu.base import PanTiltBase
 from server.pipeline.estimator import Estimator
 
@@ -50,7 +56,25 @@ class GraspBusy(Exception):
     """A grasp is already running."""
 
 
+class PlaceBusy(GraspBusy):
+    """A place or a release is running."""
+
+
+class DemoBusy(GraspBusy):
+    """The demo is running: it owns the grasps and places until it ends or is cancelled."""
+
+
+class ObjectHeld(Exception):
+    """A grasp was asked for with an object in the jaws."""
+
+
+class NothingHeld(Exception):
+    """A place was asked for with nothing in the jaws."""
+
+
 Listener = Callable[[str, dict[str, Any]], None]
+PlaceTarget = tuple[float, float, float] | Callable[[Grip], tuple[float, float, float] | None]
+"""Where ``then: place`` sets the object down: a target, or one chosen from the grip."""
 
 
 class ControlService:
@@ -69,6 +93,16 @@ class ControlService:
         self._stand_at: dict[str, Any] | None = None
         self._fault_hold = False
         """Vergence is held while a device is faulted: the supervisor's halt-all must last."""
+        self._grip: Grip | None = None
+        self._places: OrderedDict[str, PlaceRecord] = OrderedDict()
+        self._place_task: asyncio.Task[PlaceRecord] | None = None
+        self._place_loop: PlaceLoop | None = None
+        self._then: dict[str, str] = {}
+        """A grasp's id -> the place that followed it (``then: place``)."""
+        self.demo_task: asyncio.Task[Any] | None = None
+        """The demo (``server.daemon.demo``), while it runs: it alone starts grasps and places."""
+        self.demo: Any = None
+        """The last demo's record (``demo.DemoRecord``)."""
         self.watchdog = Watchdog(supervisor, self._watched, self.config.watchdog_stall_s)
 
     # -- lifecycle ---------------------------------------------------------------------------
@@ -160,13 +194,28 @@ class ControlService:
         )
 
     def start_grasp(
-        self, method: str | None = None, estimator: Estimator | None = None
+        self,
+        method: str | None = None,
+        estimator: Estimator | None = None,
+        *,
+        then_place: PlaceTarget | None = None,
+        demo: bool = False,
     ) -> GraspRecord:
-        """Start a grasp; raises GraspBusy while one runs, NotReady if the rig is not.
+        """Start a grasp; raises GraspBusy while one runs (or a place, or the demo),
+        ObjectHeld with an object in the jaws, NotReady if the rig is not.
 
-        ``estimator`` replaces the named method (the experiment harness's oracle)."""
+        ``estimator`` replaces the named method (the experiment harness's oracle);
+        ``then_place``: where to set the object down once it is held (checked first)."""
+        self._idle(demo)
         if self.running is not None:
             raise GraspBusy(f"grasp {self._current.id if self._current else '?'} is running")
+        grip = self.grip
+        if grip is not None:
+            raise ObjectHeld(
+                f"an object is held (grasp {grip.grasp_id}): place or release it first"
+            )
+        if isinstance(then_place, tuple):
+            self.check_place(then_place)
         method = estimator.method if estimator is not None else method or self.config.grasp_method
         if estimator is None and method not in ALL_METHODS:
             raise ValueError(f"method must be one of {', '.join(ALL_METHODS)}")
@@ -186,7 +235,9 @@ class ControlService:
         while len(self._grasps) > KEEP_GRASPS:
             self._grasps.popitem(last=False)
         self._current, self._loop = record, loop
-        self._task = asyncio.create_task(self._run(loop, record, movers), name=f"grasp-{record.id}")
+        self._task = asyncio.create_task(
+            self._run(loop, record, movers, then_place), name=f"grasp-{record.id}"
+        )
         started = GraspStarted(record.id, record.started, method)
         self._emit(started.KIND, started.data())
         log.debug("grasp=%s event=started method=%s", record.id, method)
@@ -203,14 +254,149 @@ class ControlService:
             listener=self._emit, estimator=estimator, memory=self.search_memory,
         )  # fmt: skip
 
-    async def _run(self, loop: GraspLoop, record: GraspRecord, movers: list[str]) -> GraspRecord:
+    async def _run(
+        self,
+        loop: GraspLoop,
+        record: GraspRecord,
+        movers: list[str],
+        then_place: PlaceTarget | None = None,
+    ) -> GraspRecord:
         current_owner.set(GRASP)  # this task's moves are the grasp's
         try:
             with contextlib.suppress(asyncio.CancelledError):
                 await loop.run(record)
         finally:
             self.supervisor.owners.release(GRASP, movers)
+            if record.outcome == Outcome.SUCCEEDED and loop.grip is not None:
+                self._grip = dataclasses.replace(loop.grip, grasp_id=record.id)
+        grip = self.grip
+        if then_place is not None and grip is not None:
+            target = then_place if isinstance(then_place, tuple) else then_place(grip)
+            try:
+                if target is None:
+                    raise LimitError("no free spot in reach near where it was taken")
+                place = self.start_place(target, demo=True)
+                self._then[record.id] = place.id
+            except Exception as e:  # the rig changed meanwhile: the grasp stands, no place
+                log.warning("grasp=%s event=then_place_refused error=%s", record.id, e)
         return record
+
+    def then(self, grasp_id: str) -> str | None:
+        """The place that followed this grasp (``then: place``), if any."""
+        return self._then.get(grasp_id)
+
+    # -- held, place, release ----------------------------------------------------------------
+
+    @property
+    def grip(self) -> Grip | None:
+        """The object held, as the controller knows it (``server.control.place``): its last
+        grasp succeeded, and the jaws have not been told to open since (by any command:
+        the arm reports the commanded opening, which closing leaves at 0)."""
+        if self._grip is not None:
+            arm = self.supervisor.devices.get(names.ARM)
+            if not isinstance(arm, ArmBase) or arm.jaw_mm != 0.0:
+                self._grip = None
+        return self._grip
+
+    @property
+    def placing(self) -> PlaceRecord | None:
+        task, loop = self._place_task, self._place_loop
+        return loop.record if task is not None and not task.done() and loop is not None else None
+
+    def place_state(self) -> dict[str, Any]:
+        """The state's part of it: what is held, the place and the demo running."""
+        grip, placing, demo = self.grip, self.placing, self.demo_task
+        return {
+            "held": grip.as_dict() if grip is not None else None,
+            "place": placing.id if placing is not None else None,
+            "demo": self.demo.id if demo is not None and not demo.done() else None,
+        }
+
+    def place(self, place_id: str) -> PlaceRecord | None:
+        return self._places.get(place_id)
+
+    def place_params(self) -> PlaceParams:
+        return PlaceParams(grasp=self.params())
+
+    def check_place(self, target: tuple[float, float, float]) -> None:
+        """Refuse (LimitError) a target the arm cannot put an object on: every pose of the
+        plan (with the present grip, or a nominal one) inside the arm's workspace."""
+        if not all(math.isfinite(v) for v in target):
+            raise LimitError("the place target must be finite")
+        if target[2] < 0.0:
+            raise LimitError(f"z {target[2]:.1f} mm is below the table (z 0)")
+        arm = self.supervisor.device(names.ARM, ArmBase)
+        pose = arm.pose()
+        here = np.array([pose["x_mm"] or 0.0, pose["y_mm"] or 0.0, pose["z_mm"] or 0.0])
+        plan = place_plan(np.array(target, float), here, self.grip, self.place_params())
+        poses = (("over", plan.over), ("down", plan.down), ("up", plan.retreat),
+                 ("back", plan.back))  # fmt: skip
+        for what, xyz in poses:
+            ok, why = arm.reachable(*(float(v) for v in xyz))
+            if not ok:
+                raise LimitError(f"the place target cannot be reached ({what}: {why})")
+
+    def start_place(
+        self, target: tuple[float, float, float] | None, *, demo: bool = False
+    ) -> PlaceRecord:
+        """Set the held object down with its base at ``target`` (x, y, z mm), or, without
+        one, release it where it is. Raises NothingHeld (place only), GraspBusy, PlaceBusy,
+        LimitError (nothing moves), NotReady."""
+        self._idle(demo)
+        if self.running is not None:
+            raise GraspBusy(f"grasp {self.running.id} is running: cancel it first")
+        if self.placing is not None:
+            raise PlaceBusy(f"{self.placing.kind} {self.placing.id} is running")
+        grip = self.grip
+        if target is not None:
+            if grip is None:
+                raise NothingHeld("nothing is held: grasp an object first")
+            self.check_place(target)
+        self.require_ready()
+        try:
+            self.supervisor.owners.acquire(PLACE, [names.ARM])
+        except DeviceBusy as e:
+            raise DeviceBusy(f"operator commands are in flight ({e}): wait for them") from e
+        record = PlaceRecord(
+            kind="release" if target is None else "place",
+            target_mm=None if target is None else [float(v) for v in target],
+        )
+        self._places[record.id] = record
+        while len(self._places) > KEEP_GRASPS:
+            self._places.popitem(last=False)
+        loop = PlaceLoop(self.supervisor.device(names.ARM, ArmBase), record, self.place_params())
+        self._place_loop = loop
+        self._place_task = asyncio.create_task(
+            self._run_place(loop, grip), name=f"{record.kind}-{record.id}"
+        )
+        return record
+
+    async def _run_place(self, loop: PlaceLoop, grip: Grip | None) -> PlaceRecord:
+        current_owner.set(PLACE)
+        try:
+            with contextlib.suppress(asyncio.CancelledError):
+                await loop.run(grip)
+        finally:
+            self.supervisor.owners.release(PLACE, [names.ARM])
+            if loop.opened:
+                self._grip = None
+            # Where the gripper was last seen was near where the object was: going back
+            # there would sweep the jaws over the spot it was just set down on.
+            self.search_memory.forget()
+        return loop.record
+
+    async def wait_place(self, place_id: str | None = None) -> PlaceRecord | None:
+        task = self._place_task
+        if task is not None:
+            with contextlib.suppress(asyncio.CancelledError):
+                await asyncio.shield(task)
+        if place_id is not None:
+            return self._places.get(place_id)
+        return self._place_loop.record if self._place_loop is not None else None
+
+    def _idle(self, demo: bool) -> None:
+        if not demo and self.demo_task is not None and not self.demo_task.done():
+            raise DemoBusy("the demo is running: cancel it first")
 
     async def wait(self, grasp_id: str | None = None) -> GraspRecord | None:
         task = self._task
@@ -220,10 +406,39 @@ class ControlService:
         return self._grasps.get(grasp_id) if grasp_id else self._current
 
     async def cancel(self, reason: str | None = None) -> bool:
-        """Cancel the running grasp; False if none. ``reason``: a fault or an e-stop (the
-        outcome says faulted; the supervisor has halted and latched the devices). Without
-        one it is the operator's cancel: the grasp's devices are stopped where they are,
-        their halt cleared, and left ready."""
+        """Cancel the demo, the running grasp and the running place; False if none ran.
+        ``reason``: a fault or an e-stop (the outcome says faulted; the supervisor has
+        halted and latched the devices). Without one it is the operator's cancel: the
+        devices are stopped where they are, their halt cleared, and left ready."""
+        demo = self.demo_task
+        demo_ran = demo is not None and not demo.done()
+        if demo is not None and demo_ran:
+            demo.cancel()  # first, so that it starts nothing more
+        grasp, place = await asyncio.gather(self._cancel_grasp(reason), self._cancel_place(reason))
+        if demo is not None and demo_ran:
+            with contextlib.suppress(asyncio.CancelledError):
+                await demo
+        return grasp or place or demo_ran
+
+    async def _cancel_place(self, reason: str | None) -> bool:
+        task, loop = self._place_task, self._place_loop
+        if task is None or task.done() or loop is None:
+            return False
+        loop.fault_reason = reason
+        loop.cancel_requested = True
+        arm = self.supervisor.devices.get(names.ARM)
+        if arm is not None:
+            if reason is None:
+                await arm.halt()
+            await arm.quiesce()
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        if arm is not None and reason is None:
+            await arm.recover()
+        return True
+
+    async def _cancel_grasp(self, reason: str | None) -> bool:
         task, loop = self._task, self._loop
         if task is None or task.done() or loop is None:
             return False
@@ -248,9 +463,12 @@ class ControlService:
             self._loop.fault_reason = reason
         if self._task is not None:
             self._task.cancel()
+        if self._place_loop is not None and self._place_task is not None:
+            self._place_loop.fault_reason = reason
+            self._place_task.cancel()
 
     def _on_event(self, event: StateEvent) -> None:
-        if event.state == DeviceState.FAULTED and self.running is not None:
+        if event.state == DeviceState.FAULTED and (self.running or self.placing) is not None:
             self._cancel(f"{event.device} faulted: {event.fault}")
         # A fault halts every device; vergence must not start the heads again until every
         # fault is reset (an e-stop holds it already, through the operator).

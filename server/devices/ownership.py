@@ -27,6 +27,8 @@ from server.devices.errors import NotReady
 OPERATOR = "operator"
 VERGENCE = "vergence"
 GRASP = "grasp"
+PLACE = "place"
+"""A place or a release: it owns the arm for its run, as a grasp owns every mover."""
 WEAK_OWNERS = frozenset({VERGENCE})
 
 current_owner: ContextVar[str] = ContextVar("graspd_motion_owner", default=OPERATOR)

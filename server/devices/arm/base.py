@@ -65,3 +65,9 @@ class ArmBase(Device):
     def search_poses(self) -> list[tuple[float, float, float]]:
         """Where to put P, in this order, to bring the gripper into both cameras' view when
         it is not seen (section 6); every pose inside the arm's workspace."""
+
+    def reachable(self, x: float, y: float, z: float) -> tuple[bool, str]:
+        """Whether ``move_to(x, y, z)`` (pitch and roll 0) would be accepted, and
+        why not: for plans of several moves, checked before the first is sent. An arm that
+        cannot tell says yes; its moves are still checked as they go."""
+        return True, "ok"

@@ -239,6 +239,14 @@ class MovemasterArm(ArmBase):
             requested, sent, clipped or [], interrupted=interrupted, reached=self.position()
         )
 
+    def reachable(self, x: float, y: float, z: float) -> tuple[bool, str]:
+        target = {"x_mm": x, "y_mm": y, "z_mm": z, "pitch_deg": 0.0, "roll_deg": 0.0}
+        try:
+            self._check_workspace(target)
+        except LimitError as e:
+            return False, str(e)
+        return True, "ok"
+
     # -- the exchanges ------------------------------------------------------------------------
 
     def _check_workspace(self, target: dict[str, float]) -> None:
