@@ -14,6 +14,7 @@ from aiohttp import WSCloseCode, web
 from server.api import (
     endpoints_grasp,
     endpoints_jog,
+    endpoints_place,
     endpoints_safety,
     endpoints_session,
     endpoints_sim,
@@ -48,6 +49,7 @@ def registry() -> Registry:
         [
             *endpoints_state.ENDPOINTS,
             *endpoints_grasp.ENDPOINTS,
+            *endpoints_place.ENDPOINTS,
             *endpoints_safety.ENDPOINTS,
             *endpoints_jog.ENDPOINTS,
             *endpoints_sim.ENDPOINTS,

@@ -39,6 +39,7 @@ def rig_state(
         "vergence": vergence,
         "grasp": running.id if running is not None else None,
         "last_grasp": grasps[-1].id if grasps else None,
+        **control.place_state(),
         **operator.status(),
     }
     return snap

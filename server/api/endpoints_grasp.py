@@ -5,7 +5,8 @@ from __future__ import annotations
 from typing import Any
 
 from server.api.context import Context
-from server.api.errors import ApiError, not_found
+from server.api.endpoints_place import TARGET, place_target
+from server.api.errors import ApiError, invalid, not_found
 from server.api.registry import Endpoint, Param
 from server.control.loops import ALL_METHODS, GraspRecord
 from server.daemon.jog import OperatorBusy
@@ -36,15 +37,20 @@ async def start_grasp(ctx: Context, params: dict[str, Any]) -> Any:
                 409, "not_simulated", "the oracle reads the simulator's truth: simulated rig only"
             )
         estimator = OracleEstimator(rig)
-    record = ctx.api.control.start_grasp(method, estimator=estimator)
-    return {"id": record.id, "state": record.state, "method": method}
+    then = None
+    if params.get("then") == "place":
+        then = place_target(ctx, params, holding=False)
+    elif any(k in params for k in ("x_mm", "y_mm", "z_mm")):
+        raise invalid("invalid_value", "x_mm, y_mm and z_mm go with then: place")
+    record = ctx.api.control.start_grasp(method, estimator=estimator, then_place=then)
+    return {"id": record.id, "state": record.state, "method": method, "then": params.get("then")}
 
 
 async def get_grasp(ctx: Context, params: dict[str, Any]) -> Any:
     record = ctx.api.control.grasp(params["id"])
     if record is None:
         raise not_found("no_such_grasp", f"no grasp {params['id']!r} (the last 50 are kept)")
-    return record.as_dict()
+    return {**record.as_dict(), "place": ctx.api.control.then(record.id)}
 
 
 async def list_grasps(ctx: Context, params: dict[str, Any]) -> Any:
@@ -65,7 +71,10 @@ ENDPOINTS = [
         "grasp.start", start_grasp, "POST", "grasp",
         params=(Param("method", "string", "How the reach is estimated (default: the "
                       "config's [control] grasp_method; oracle: simulated rig only).",
-                      choices=GRASP_METHODS),),
+                      choices=GRASP_METHODS),
+                Param("then", "string", "place: once held, set it down at x_mm, y_mm, z_mm "
+                      "(as POST place; none of them: a free spot).", choices=("place",)),
+                *TARGET),
         mutates=True, status=202, errors=(409, 503),
         summary="Start a grasp; poll GET grasp/{id} (or subscribe to 'grasp') for its end.",
     ),

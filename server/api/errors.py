@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from aiohttp import web
 
-from server.daemon.control import GraspBusy
+from server.daemon.control import DemoBusy, GraspBusy, NothingHeld, ObjectHeld, PlaceBusy
 from server.daemon.jog import OperatorBusy
 from server.daemon.supervisor import HomingUnderWay
 from server.devices.errors import DeviceError, LimitError, NotReady
@@ -82,8 +82,16 @@ def as_api_error(exc: BaseException) -> ApiError:
     """The status and code for whatever a handler raised (unexpected: 500, and logged)."""
     if isinstance(exc, ApiError):
         return exc
+    if isinstance(exc, DemoBusy):
+        return ApiError(409, "demo_running", str(exc))
+    if isinstance(exc, PlaceBusy):
+        return ApiError(409, "place_running", str(exc))
     if isinstance(exc, GraspBusy):
         return ApiError(409, "grasp_running", str(exc))
+    if isinstance(exc, ObjectHeld):
+        return ApiError(409, "object_held", str(exc))
+    if isinstance(exc, NothingHeld):
+        return ApiError(409, "nothing_held", str(exc))
     if isinstance(exc, (OperatorBusy, DeviceBusy, HomingUnderWay)):
         return ApiError(409, "busy", str(exc))
     if isinstance(exc, NotReady):

@@ -1,0 +1,195 @@
+"""The demo: pick the object, set it down at a random free spot in view, again, N times.
+
+Only what the controller knows chooses the spots (``place.free_spot``): near where the
+first grasp found the object, so the cameras that looked there still see it; away from
+where it stood raised (a post the controller took it from stays there) and from where it
+is picked now; every pose of the put-down inside the arm's workspace. While the demo runs
+it alone starts grasps and places (others get 409 ``demo_running``); a cancel or an
+e-stop ends it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from server.control.grasp import Outcome
+from server.control.place import free_spot
+from server.daemon.control import (
+    ControlService,
+    DemoBusy,
+    GraspBusy,
+    NothingHeld,
+    ObjectHeld,
+)
+from server.devices.errors import LimitError, NotReady
+
+log = logging.getLogger("graspd.demo")
+
+RAISED_MM = 10.0
+"""An object whose base the grasp found this far above the table stood on something."""
+
+
+@dataclass
+class DemoCycle:
+    cycle: int
+    grasp: str | None = None
+    grasp_outcome: str | None = None
+    place: str | None = None
+    place_outcome: str | None = None
+    target_mm: list[float] | None = None
+    reason: str | None = None
+    wall_s: float = 0.0
+
+    @property
+    def succeeded(self) -> bool:
+        return self.grasp_outcome == Outcome.SUCCEEDED and self.place_outcome == "placed"
+
+
+@dataclass
+class DemoRecord:
+    cycles: int
+    seed: int | None = None
+    id: str = field(default_factory=lambda: uuid.uuid4().hex[:12])
+    state: str = "running"
+    results: list[DemoCycle] = field(default_factory=list)
+    started: float = field(default_factory=time.time)
+    ended: float | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        done = sum(c.succeeded for c in self.results)
+        return {
+            "id": self.id, "cycles": self.cycles, "seed": self.seed, "state": self.state,
+            "succeeded": done, "ran": len(self.results), "started": self.started,
+            "ended": self.ended, "results": [asdict(c) for c in self.results],
+        }  # fmt: skip
+
+
+OnCycle = Callable[[DemoCycle], None]
+
+
+def _reachable(control: ControlService) -> Callable[[np.ndarray], bool]:
+    def ok(spot: np.ndarray) -> bool:
+        try:
+            control.check_place((float(spot[0]), float(spot[1]), float(spot[2])))
+        except LimitError:
+            return False
+        return True
+
+    return ok
+
+
+def free_spot_near(
+    control: ControlService,
+    around: np.ndarray,
+    avoid: list[np.ndarray] | None = None,
+    rng: np.random.Generator | None = None,
+) -> tuple[float, float, float] | None:
+    """A free spot on the table near ``around``, away from it and from ``avoid``."""
+    rng = rng if rng is not None else np.random.default_rng()
+    spot = free_spot(rng, around, [*(avoid or []), around], _reachable(control))
+    return None if spot is None else (float(spot[0]), float(spot[1]), 0.0)
+
+
+async def _place(
+    control: ControlService, cycle: DemoCycle, rng: np.random.Generator, avoid: list[np.ndarray],
+    around: np.ndarray,
+) -> None:  # fmt: skip
+    grip = control.grip
+    assert grip is not None
+    spot = free_spot(rng, around, [*avoid, grip.o_mm], _reachable(control))
+    if spot is None:
+        cycle.place_outcome, cycle.reason = "no_spot", "no free spot found in reach"
+        return
+    cycle.target_mm = [round(float(v), 1) for v in spot]
+    place = control.start_place((float(spot[0]), float(spot[1]), float(spot[2])), demo=True)
+    cycle.place = place.id
+    await control.wait_place(place.id)
+    cycle.place_outcome, cycle.reason = place.outcome, place.reason
+
+
+async def _cycle(
+    control: ControlService, cycle: DemoCycle, rng: np.random.Generator, avoid: list[np.ndarray],
+    around: np.ndarray | None,
+) -> np.ndarray | None:  # fmt: skip
+    """One grasp and put-down; returns the spots' centre (the first grasp's O)."""
+    if control.grip is None:
+        grasp = control.start_grasp(demo=True)
+        cycle.grasp = grasp.id
+        await control.wait(grasp.id)
+        cycle.grasp_outcome, cycle.reason = str(grasp.outcome), grasp.reason
+    else:  # held already (an earlier cycle's place did not happen): put it down
+        cycle.grasp_outcome = Outcome.SUCCEEDED
+    grip = control.grip
+    if grip is None:
+        return around
+    if around is None:
+        around = grip.o_mm.copy()
+        base_z = float(grip.p_mm[2]) - grip.base_below_p_mm
+        if base_z > RAISED_MM:  # it stood on something, which stays there
+            avoid.append(grip.o_mm.copy())
+    await _place(control, cycle, rng, avoid, around)
+    return around
+
+
+async def run_demo(
+    control: ControlService, record: DemoRecord, on_cycle: OnCycle | None = None
+) -> DemoRecord:
+    rng = np.random.default_rng(record.seed)
+    avoid: list[np.ndarray] = []
+    around: np.ndarray | None = None
+    try:
+        for k in range(1, record.cycles + 1):
+            cycle = DemoCycle(k)
+            t0 = time.monotonic()
+            record.results.append(cycle)
+            try:
+                around = await _cycle(control, cycle, rng, avoid, around)
+            except (NotReady, GraspBusy, ObjectHeld, NothingHeld, LimitError) as e:
+                # Refused (an e-stop, a fault, someone else's motion): the demo ends here.
+                cycle.reason = str(e)
+                record.state = "stopped"
+            cycle.wall_s = round(time.monotonic() - t0, 2)
+            log.info(
+                "demo=%s cycle=%d grasp=%s place=%s target_mm=%s wall_s=%.1f", record.id, k,
+                cycle.grasp_outcome, cycle.place_outcome, cycle.target_mm, cycle.wall_s,
+            )  # fmt: skip
+            if on_cycle is not None:
+                on_cycle(cycle)
+            if record.state == "stopped":
+                break
+    except asyncio.CancelledError:
+        record.state = "cancelled"
+        raise
+    finally:
+        if record.state == "running":
+            record.state = "done"
+        record.ended = time.time()
+    return record
+
+
+def start_demo(control: ControlService, cycles: int, seed: int | None = None) -> DemoRecord:
+    """Start the demo as a task of the control service (409 while a grasp, place or demo
+    runs; the grasp's own refusals apply to each cycle)."""
+    if control.demo_task is not None and not control.demo_task.done():
+        raise DemoBusy("the demo is running already")
+    if control.running is not None or control.placing is not None:
+        raise DemoBusy("a grasp or a place is running: wait for it or cancel it")
+    control.require_ready()
+    record = DemoRecord(cycles, seed)
+    control.demo = record
+
+    async def run() -> None:
+        with contextlib.suppress(asyncio.CancelledError):
+            await run_demo(control, record)
+
+    control.demo_task = asyncio.create_task(run(), name=f"demo-{record.id}")
+    return record
