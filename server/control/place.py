@@ -53,7 +53,7 @@ class Grip:
 class PlaceParams:
     clearance_mm: float = 30.0
     """The object's base this far above the target before the descent."""
-    retreat_mm: float = 50.0
+    retreat_mm: float = 30.0
     """How far P goes up after the jaws open."""
     step_mm: float = 40.0
     """Longest single move down with the object: a joint-interpolated move tilts the
@@ -61,9 +61,12 @@ class PlaceParams:
     and the jaws' friction hold creeps the longer it lasts; the carry goes straight to
     ``clearance_mm`` over the target, so the descent is one step."""
     back_mm: float = 40.0
-    """Then how far back toward the base along the gripper's axis: the next grasp's
-    approach starts behind the object (at about D_x), not over it, where its first step
-    down would sweep the jaws through it."""
+    """Then how far back toward the base along the gripper's axis, and down to
+    ``back_height_mm`` over where the jaws opened: the next grasp starts near its reference
+    point (D_x before the object), where both cameras, fixating the object, see the
+    gripper; not over the object, where its first step down would sweep the jaws
+    through it."""
+    back_height_mm: float = 20.0
     jaw_gap_mm: float = 2.0
     """The jaws' lower ends stay this far above the surface the object goes on."""
     grasp: GraspParams = field(default_factory=GraspParams)
@@ -79,7 +82,7 @@ class PlacePlan:
     retreat: np.ndarray
     """P straight up from ``down``."""
     back: np.ndarray
-    """P back from ``retreat`` toward the base."""
+    """P behind where the jaws opened, toward the base, and a little higher."""
     drop_mm: float
     """How far above the target the object's base is (by the grip) when the jaws open:
     0 unless the jaws' depth or the lowest P keep the gripper higher."""
@@ -102,7 +105,7 @@ def place_plan(
     down = np.array([target[0] + offset[0], target[1] + offset[1], z])
     over = down + np.array([0.0, 0.0, params.clearance_mm])
     retreat = down + np.array([0.0, 0.0, params.retreat_mm])
-    back = retreat - params.back_mm * radial(retreat)
+    back = down - params.back_mm * radial(down) + np.array([0.0, 0.0, params.back_height_mm])
     return PlacePlan(over, down, retreat, back, float(z - (target[2] + below)))
 
 
