@@ -39,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_serve(sub, common)
+    _add_demo(sub, common)
     from server.simserve.cli import add_sim_parser
 
     add_sim_parser(sub, [common])
@@ -94,6 +95,32 @@ def _add_serve(sub: Subparsers[argparse.ArgumentParser], common: argparse.Argume
         help="serve the live view to Foxglove on PORT (the config's [foxglove], on)",
     )
     p.set_defaults(func=_serve)
+
+
+def _add_demo(sub: Subparsers[argparse.ArgumentParser], common: argparse.ArgumentParser) -> None:
+    p = sub.add_parser(
+        "demo",
+        parents=[common],
+        help="on the embedded rig: grasp the object, set it down elsewhere, again",
+        description="Start the daemon on the embedded simulated rig, then grasp the object and"
+        " put it down at a random free spot in view, N times; each cycle's outcome, then a"
+        " summary. The simulator's truth is printed beside what the controller saw.",
+    )
+    p.add_argument("--cycles", type=int, default=5, metavar="N", help="cycles (default 5)")
+    p.add_argument("--seed", type=int, help="the rig's seed and the spots' (default 0)")
+    p.add_argument(
+        "--time-scale", type=float, metavar="X", help="device time per wall second (default 1)"
+    )
+    p.set_defaults(func=_demo, log_level="warning")
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from server.demo_run import run
+
+    if args.cycles < 1 or (args.time_scale is not None and not args.time_scale >= 0):
+        print("graspd: --cycles must be >= 1 and --time-scale >= 0", file=sys.stderr)
+        return 2
+    return asyncio.run(run(args.cycles, args.seed or 0, args.time_scale))
 
 
 def _port_taken(host: str, port: int) -> bool:

@@ -43,6 +43,7 @@ class DemoCycle:
     cycle: int
     grasp: str | None = None
     grasp_outcome: str | None = None
+    repetitions: int | None = None
     place: str | None = None
     place_outcome: str | None = None
     target_mm: list[float] | None = None
@@ -126,6 +127,7 @@ async def _cycle(
         cycle.grasp = grasp.id
         await control.wait(grasp.id)
         cycle.grasp_outcome, cycle.reason = str(grasp.outcome), grasp.reason
+        cycle.repetitions = len(grasp.repetitions)
     else:  # held already (an earlier cycle's place did not happen): put it down
         cycle.grasp_outcome = Outcome.SUCCEEDED
     grip = control.grip
