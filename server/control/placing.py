@@ -15,9 +15,11 @@ from typing import Any
 
 import numpy as np
 
+from server.control.loops import RigHandles, VergenceLoop, look
 from server.control.place import Grip, PlaceParams, descent, place_plan
-from server.devices.arm.base import ArmBase
 from server.devices.errors import DeviceError, LimitError, NotReady
+from server.pipeline.estimator import DisplacementEstimator, StereoObservation
+from server.pipeline.features import FeatureParams
 
 log = logging.getLogger("graspd.control")
 
@@ -37,6 +39,8 @@ class PlaceRecord:
     reason: str | None = None
     drop_mm: float | None = None
     """How far above the target the object's base was when the jaws opened (by the grip)."""
+    correction_mm: list[float] | None = None
+    """How far from where the grasp left it the cameras saw the object over the target."""
     started: float = field(default_factory=time.time)
     ended: float | None = None
 
@@ -44,7 +48,8 @@ class PlaceRecord:
         return {
             "id": self.id, "kind": self.kind, "target_mm": self.target_mm, "state": self.state,
             "phase": self.phase, "outcome": self.outcome, "reason": self.reason,
-            "drop_mm": self.drop_mm, "started": self.started, "ended": self.ended,
+            "drop_mm": self.drop_mm, "correction_mm": self.correction_mm,
+            "started": self.started, "ended": self.ended,
         }  # fmt: skip
 
 
@@ -56,9 +61,15 @@ class PlaceError(Exception):
 
 class PlaceLoop:
     def __init__(
-        self, arm: ArmBase, record: PlaceRecord, params: PlaceParams | None = None
+        self,
+        rig: RigHandles,
+        record: PlaceRecord,
+        params: PlaceParams | None = None,
+        vergence: VergenceLoop | None = None,
     ) -> None:
-        self.arm = arm
+        self.rig = rig
+        self.arm = rig.arm
+        self.vergence = vergence
         self.record = record
         self.params = params or PlaceParams()
         self.opened = False
@@ -81,6 +92,36 @@ class PlaceLoop:
         except LimitError as e:
             raise PlaceError("unreachable", str(e)) from e
 
+    async def _where_held(self, grip: Grip) -> Grip | None:
+        """The grip as the cameras see it over the target: the object slides along the jaws
+        on the way (they hold it by friction only). Δ (P → O) from the stereo estimate
+        with the jaws as far apart as the object holds them; None if either image does not
+        show the gripper and the object apart (held low, it may merge with a stripe)."""
+        if self.vergence is not None:
+            self.vergence.hold()  # the heads still while the frames are taken
+        try:
+            feats = await look(self.rig, time.monotonic(), FeatureParams())
+            yaw = self.arm.gripper_yaw_rad()
+            if yaw is None:
+                return None
+            obs = StereoObservation(
+                feats["left"], feats["right"], self.rig.ptus["left"].angles(),
+                self.rig.ptus["right"].angles(), yaw, grip.size_mm,
+            )  # fmt: skip
+            if not obs.complete():
+                return None
+            xyz = self._arm_xyz()
+            g = self.params.grasp
+            delta = DisplacementEstimator("lsq", g.stripe_length_mm).estimate(obs, xyz)
+            d = delta.displacement
+        finally:
+            if self.vergence is not None:
+                self.vergence.release()
+        if not np.all(np.isfinite(d)) or float(np.hypot(d[0], d[1])) > g.stripe_length_mm:
+            return None  # not within the jaws: a wrong match, not the held object
+        o = np.array([xyz[0] + d[0], xyz[1] + d[1], xyz[2] - (grip.p_mm[2] - grip.o_mm[2])])
+        return Grip(grip.grasp_id, xyz, o, grip.size_mm)
+
     async def _open(self, record: PlaceRecord) -> None:
         record.phase = "opening"
         self.opened = True
@@ -101,10 +142,16 @@ class PlaceLoop:
                     await self._move_to(up)
                 record.outcome, record.reason = "released", "the jaws opened where the arm was"
             else:
-                plan = place_plan(np.array(record.target_mm), here, grip, self.params)
-                record.drop_mm = round(plan.drop_mm, 2)
+                target = np.array(record.target_mm)
+                plan = place_plan(target, here, grip, self.params)
                 record.phase = "moving"
                 await self._move_to(plan.over)
+                seen = await self._where_held(grip) if grip is not None else None
+                if seen is not None and grip is not None:  # put where it hangs now on it
+                    record.correction_mm = [round(float(v), 2) for v in seen.o_mm - grip.o_mm]
+                    plan = place_plan(target, plan.over, seen, self.params)
+                    await self._move_to(plan.over)
+                record.drop_mm = round(plan.drop_mm, 2)
                 record.phase = "lowering"
                 for xyz in descent(plan.over, plan.down, self.params.step_mm):
                     await self._move_to(xyz)

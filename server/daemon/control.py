@@ -364,7 +364,7 @@ class ControlService:
         self._places[record.id] = record
         while len(self._places) > KEEP_GRASPS:
             self._places.popitem(last=False)
-        loop = PlaceLoop(self.supervisor.device(names.ARM, ArmBase), record, self.place_params())
+        loop = PlaceLoop(self.handles(), record, self.place_params(), self.vergence)
         self._place_loop = loop
         self._place_task = asyncio.create_task(
             self._run_place(loop, grip), name=f"{record.kind}-{record.id}"
