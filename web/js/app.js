@@ -2,6 +2,7 @@
 // plots, the E-stop, the simulator's switches and the event log, over the daemon's API.
 
 import { Api, ApiError, Socket, mergePatch } from "./api.js";
+import { initPlace, renderPlace } from "./place.js";
 import { Plots } from "./plots.js";
 
 const $ = (sel, root = document) => root.querySelector(sel);
@@ -163,6 +164,7 @@ function render() {
   const running = control.grasp || null;
   $("#grasp-start").disabled = running !== null || !!estop.latched;
   $("#grasp-cancel").disabled = running === null;
+  renderPlace(control, estop);
   renderBanner();
 }
 
@@ -722,6 +724,7 @@ function bindCommands() {
     }, { quiet: true }),
   );
   $("#grasp-cancel").addEventListener("click", () => act("Cancel grasp", () => api.post("grasp/cancel")));
+  initPlace(api, act);
   $("#vergence").addEventListener("click", () => {
     const on = !(rig && rig.control && rig.control.vergence === true);
     act(`Vergence ${on ? "on" : "off"}`, () => api.post("vergence", { on }));
