@@ -452,3 +452,46 @@ def test_random_bursts_of_moves_stops_resets_cancels_and_grasps(burst_rig) -> No
     )
     assert len(audit.barred) >= 3, audit.barred
     assert not math.isinf(audit.barred[-1][1])
+
+
+async def test_a_place_cancelled_or_stopped_at_random_instants_leaves_the_rig_safe() -> None:
+    """A place cut short by a cancel or an e-stop at a random instant: no motion while
+    barred, no fault after a cancel, held exactly while the jaws were not told to open,
+    and the next grasp works (after a release if it still held the object)."""
+    rng = random.Random(19)
+    async with rig_api(0.5) as (sup, ctl, api, audit):
+        arm = sup.devices["arm"]
+        outcomes = []
+        for i in range(4):
+            await _put_back(sup, api)
+            done = await _grasp(api, ctl)
+            assert done["outcome"] == "succeeded", done
+            target = {"x_mm": 260.0, "y_mm": 45.0 if i % 2 else -45.0, "z_mm": 0.0}
+            status, body = await api.post("place", target)
+            assert status == 202, body
+            await asyncio.sleep(rng.uniform(0.05, 3.0))
+            stop = i % 2 == 1
+            status, _ = await api.post("stop" if stop else "grasp/cancel")
+            assert status == 200
+            place = await api.get(f"place/{body['id']}")
+            outcomes.append((place["outcome"], place["phase"]))
+            assert place["state"] == "done", place
+            assert place["outcome"] in ("faulted" if stop else "cancelled", "placed"), place
+            if stop:
+                assert sup.estopped
+                await reset_and_wait(api, sup)
+            else:
+                assert arm.fault is None and sup.rig is not None
+                assert sup.rig.arm.error_state == 0
+                await ready(sup, 10)
+            held = (await api.get("held"))["held"]
+            assert (held is None) == (arm.jaw_mm != 0.0), (held, arm.jaw_mm)
+            if held is not None:
+                status, r = await api.post("release")
+                assert status == 202, r
+                await ctl.wait_place(r["id"])
+        await _put_back(sup, api)
+        done = await _grasp(api, ctl)
+        assert done["outcome"] == "succeeded", done
+        print("place outcomes (outcome, phase):", outcomes)
+        clean(audit)

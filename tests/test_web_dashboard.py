@@ -13,7 +13,6 @@ import http.client
 import json
 import math
 import os
-import socket
 import subprocess
 import sys
 import threading
@@ -26,19 +25,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from web_support import CHROMIUM, CHROMIUM_ARGS, CONFIG, ROOT, TOKEN, free_port
 
-ROOT = Path(__file__).resolve().parents[1]
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
-TOKEN = "web-test-token"
 # docs/dashboard.png (shown in the README) is rewritten only on request, so that a test run
 # leaves the tree clean: GRASPD_SCREENSHOT=docs/dashboard.png make test
 SCREENSHOT_ENV = "GRASPD_SCREENSHOT"
@@ -46,17 +34,6 @@ ESTOP_BUDGET_S = 0.2
 POLL_PAUSE_S = (0.01, 0.004)
 """Between two polls of the state and of the truth: fine enough to time a halt, light
 enough on the daemon (which also runs the simulated rig) not to slow it down."""
-# Ten times faster than real time, so homing and a grasp take seconds; the arm at its
-# slowest speed level (SP 0: every joint at a tenth of its top speed), so that a long move
-# still lasts about a second of wall time and the E-stop has something to stop.
-CONFIG = """\
-[rig]
-simulated = true
-time_scale = 0.1
-
-[devices.arm]
-speed = 0
-"""
 
 pytestmark = [
     pytest.mark.slow,
@@ -69,12 +46,6 @@ pytestmark = [
 
 
 # -- the daemon ------------------------------------------------------------------------------
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass
@@ -345,6 +316,7 @@ def test_a_login_after_a_grasp_shows_no_error(browser: Browser, daemon: Daemon) 
     be written into a reason line that the grasp's outcome had replaced)."""
     page = browser.page
     until(lambda: ready(daemon), 20, "the rig ready")
+    release(daemon)  # the grasp before may hold the object: a grasp now would get 409
     started = daemon.post("grasp", {"method": "lsq"})
     until(lambda: daemon.get(f"grasp/{started['id']}")["state"] == "done", 40, "the grasp done")
     page.wait_for_selector("#grasp-outcome:not(.running):not(.idle)", timeout=10000)
@@ -358,6 +330,39 @@ def test_a_login_after_a_grasp_shows_no_error(browser: Browser, daemon: Daemon) 
     page.wait_for_timeout(1000)  # the config is read again after the login
     assert page.query_selector_all("#toasts .toast.error") == []
     assert browser.errors == []
+
+
+def test_place_and_release_from_the_page(browser: Browser, daemon: Daemon) -> None:
+    """Place with the fields empty (a free spot), then Release: the held line follows."""
+    page = browser.page
+    until(lambda: ready(daemon), 20, "the rig ready")
+    if daemon.get("held")["held"] is None:
+        started = daemon.post("grasp", {"method": "lsq"})
+        until(lambda: daemon.get(f"grasp/{started['id']}")["state"] == "done", 40, "grasped")
+    if daemon.get("held")["held"] is None:
+        pytest.skip("the grasp did not take the object: nothing to put down")
+    page.wait_for_selector("#held.held")
+    for k in "xyz":
+        page.fill(f"#place-{k}", "")
+    page.click("#place-start")
+    until(lambda: daemon.get("held")["held"] is None and
+          daemon.get("state")["control"]["place"] is None, 40, "put down")  # fmt: skip
+    page.wait_for_selector("#held:not(.held)")
+    assert page.text_content("#held") == "Nothing held"
+    truth = daemon.get("sim/truth")["objects"][0]
+    assert truth["state"] == "resting", truth
+    page.wait_for_selector("#release:not([disabled])")
+    page.click("#release")  # nothing held: the jaws open where they are, no error
+    until(lambda: daemon.get("state")["control"]["place"] is None, 20, "released")
+    assert page.query_selector_all("#toasts .toast.error") == []
+    assert browser.errors == []
+
+
+def release(daemon: Daemon) -> None:
+    """Open the jaws if the controller holds something (and wait for the release)."""
+    if daemon.get("held")["held"] is not None:
+        daemon.post("release")
+        until(lambda: daemon.get("state")["control"]["place"] is None, 20, "released")
 
 
 def test_the_device_panels_are_built_from_the_state(browser: Browser, daemon: Daemon) -> None:
