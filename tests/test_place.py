@@ -16,6 +16,7 @@ jaws and lands up to about half its 15 mm width aside). Measured: up to 16.1 mm 
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import math
 
 import api_support
@@ -23,6 +24,7 @@ import numpy as np
 import pytest
 from api_support import Caller
 from conftest import until
+from rig_support import embedded_daemon, fast_config
 
 from server.daemon.demo import DemoRecord, run_demo
 
@@ -30,7 +32,22 @@ pytestmark = pytest.mark.slow
 
 api_fixture = api_support.api_fixture
 make_client_fixture = api_support.make_client_fixture
-rig_fixture = api_support.rig_fixture
+
+
+@pytest.fixture(name="rig")
+async def rig_fixture():
+    """The embedded rig at time scale 0, every reply timeout 10 s and the watchdog's 60 s:
+    this file checks where objects go, not how fast a loaded machine answers."""
+    cfg = fast_config()
+    cfg.control.watchdog_stall_s = 60.0
+    for name, dev in cfg.devices.items():
+        cfg.devices[name] = dataclasses.replace(dev, timeout_s=10.0)
+    for side in ("left", "right"):
+        cam = getattr(cfg.cameras, side)
+        setattr(cfg.cameras, side, dataclasses.replace(cam, frame_timeout_s=10.0))
+    async with embedded_daemon(cfg) as rig:
+        yield rig
+
 
 ACROSS_MM = 8.0
 ALONG_MM = 17.0

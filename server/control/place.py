@@ -58,15 +58,14 @@ class PlaceParams:
     step_mm: float = 40.0
     """Longest single move down with the object: a joint-interpolated move tilts the
     gripper on its way (its pitch is 0 only at the ends). Short steps take longer, though,
-    and the jaws' friction hold creeps the longer it lasts; the carry goes straight to
-    ``clearance_mm`` over the target, so the descent is one step."""
+    and the jaws' friction hold creeps the longer it lasts."""
     back_mm: float = 40.0
-    """Then how far back toward the base along the gripper's axis, and down to
-    ``back_height_mm`` over where the jaws opened: the next grasp starts near its reference
-    point (D_x before the object), where both cameras, fixating the object, see the
-    gripper; not over the object, where its first step down would sweep the jaws
+    """Then back toward the base along the gripper's axis by D_x at that height, and down
+    to ``back_height_mm`` over where the jaws opened: the next grasp starts at about its
+    reference point (D_x before the object, where every approach ends and both cameras see
+    the gripper), not over the object, where its first step down would sweep the jaws
     through it."""
-    back_height_mm: float = 20.0
+    back_height_mm: float = 5.0
     jaw_gap_mm: float = 2.0
     """The jaws' lower ends stay this far above the surface the object goes on."""
     grasp: GraspParams = field(default_factory=GraspParams)
@@ -76,13 +75,15 @@ class PlaceParams:
 @dataclass(frozen=True)
 class PlacePlan:
     over: np.ndarray
-    """P ``clearance_mm`` over ``down``, reached in one move from where the arm is."""
+    """P ``clearance_mm`` over ``down``, or as high as the arm is if higher."""
     down: np.ndarray
     """P where the jaws open."""
     retreat: np.ndarray
     """P straight up from ``down``."""
+    behind: np.ndarray
+    """P back from ``retreat`` toward the base, as high."""
     back: np.ndarray
-    """P behind where the jaws opened, toward the base, and a little higher."""
+    """P under ``behind``, a little higher than where the jaws opened."""
     drop_mm: float
     """How far above the target the object's base is (by the grip) when the jaws open:
     0 unless the jaws' depth or the lowest P keep the gripper higher."""
@@ -104,9 +105,13 @@ def place_plan(
         offset[:2] = grip.p_mm[:2] - grip.o_mm[:2]
     down = np.array([target[0] + offset[0], target[1] + offset[1], z])
     over = down + np.array([0.0, 0.0, params.clearance_mm])
+    # The carry stays at least as high as the grasp's lift left it: what the object stood
+    # on (a post) may lie on the way.
+    over[2] = max(float(over[2]), float(arm_xyz[2]))
     retreat = down + np.array([0.0, 0.0, params.retreat_mm])
-    back = down - params.back_mm * radial(down) + np.array([0.0, 0.0, params.back_height_mm])
-    return PlacePlan(over, down, retreat, back, float(z - (target[2] + below)))
+    behind = retreat - params.back_mm * radial(retreat)
+    back = np.array([behind[0], behind[1], down[2] + params.back_height_mm])
+    return PlacePlan(over, down, retreat, behind, back, float(z - (target[2] + below)))
 
 
 def descent(over: np.ndarray, down: np.ndarray, step_mm: float) -> list[np.ndarray]:

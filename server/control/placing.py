@@ -157,8 +157,8 @@ class PlaceLoop:
                     await self._move_to(xyz)
                 await self._open(record)
                 record.phase = "retreating"
-                await self._move_to(plan.retreat)
-                await self._move_to(plan.back)
+                for xyz in (plan.retreat, plan.behind, plan.back):
+                    await self._move_to(xyz)
                 record.outcome, record.reason = "placed", "set down, the jaws opened, the arm up"
         except PlaceError as e:
             record.outcome, record.reason = e.outcome, e.reason

@@ -330,7 +330,7 @@ class ControlService:
         here = np.array([pose["x_mm"] or 0.0, pose["y_mm"] or 0.0, pose["z_mm"] or 0.0])
         plan = place_plan(np.array(target, float), here, self.grip, self.place_params())
         poses = (("over", plan.over), ("down", plan.down), ("up", plan.retreat),
-                 ("back", plan.back))  # fmt: skip
+                 ("back", plan.behind), ("back", plan.back))  # fmt: skip
         for what, xyz in poses:
             ok, why = arm.reachable(*(float(v) for v in xyz))
             if not ok:
@@ -343,8 +343,9 @@ class ControlService:
         one, release it where it is. Raises NothingHeld (place only), GraspBusy, PlaceBusy,
         LimitError (nothing moves), NotReady."""
         self._idle(demo)
-        if self.running is not None:
-            raise GraspBusy(f"grasp {self.running.id} is running: cancel it first")
+        running = self.running
+        if running is not None and asyncio.current_task() is not self._task:  # then: place
+            raise GraspBusy(f"grasp {running.id} is running: cancel it first")
         if self.placing is not None:
             raise PlaceBusy(f"{self.placing.kind} {self.placing.id} is running")
         grip = self.grip
