@@ -16,9 +16,12 @@ import numpy as np
 from server.daemon.config import DaemonConfig
 from server.daemon.demo import DemoCycle, DemoRecord, run_demo
 
-ALONG_MM = 16.0
-"""How far from the target the object may rest and still count as put there: the jaws
-hold it anywhere along their 32 mm (G_l); closing centres it only across them."""
+ALONG_MM = 17.0
+"""How far from the target along the gripper's axis the object may rest and still count
+as put there: the jaws (34 mm long) hold it by their faces anywhere along them."""
+ACROSS_MM = 8.0
+"""... and across it: the coupled jaws centre it, but held off-centre along them it swings
+round the axis through the jaws and may land up to about half its width aside."""
 UPRIGHT_COS = math.cos(math.radians(10.0))
 
 
@@ -54,13 +57,20 @@ async def run(cycles: int, seed: int, time_scale: float | None) -> int:
             where = ""
             ok = False
             if c.target_mm is not None:
-                d = float(np.hypot(*(np.array(obj.base_mm[:2]) - np.array(c.target_mm[:2]))))
+                tx, ty = c.target_mm[0], c.target_mm[1]
+                dx, dy = obj.base_mm[0] - tx, obj.base_mm[1] - ty
+                r = math.hypot(tx, ty)
+                along, across = (dx * tx + dy * ty) / r, abs(dy * tx - dx * ty) / r
+                d = math.hypot(dx, dy)
                 upright = obj.rotation[2][2] >= UPRIGHT_COS
-                ok = c.succeeded and obj.state == "resting" and upright and d <= ALONG_MM
+                ok = c.succeeded and obj.state == "resting" and upright
+                ok = ok and abs(along) <= ALONG_MM and across <= ACROSS_MM
                 errors.append(d)
                 state = obj.state if upright else f"{obj.state}, not upright"
-                where = (f" at ({c.target_mm[0]:.0f}, {c.target_mm[1]:.0f}); truth: {state}, "
-                         f"{d:.1f} mm from it")  # fmt: skip
+                where = (
+                    f" at ({c.target_mm[0]:.0f}, {c.target_mm[1]:.0f}); truth: {state}, "
+                    f"{d:.1f} mm from it ({along:+.1f} along, {across:.1f} across)"
+                )
             verdicts.append(ok)
             reps = "" if c.repetitions is None else f" ({c.repetitions} repetitions)"
             print(f"cycle {c.cycle:>3}/{cycles}: grasp {c.grasp_outcome}{reps}, "
@@ -76,7 +86,8 @@ async def run(cycles: int, seed: int, time_scale: float | None) -> int:
     done = sum(c.succeeded for c in record.results)
     print(f"summary: {done}/{cycles} cycles succeeded (held after the grasp, set down) in "
           f"{took:.0f} s ({took / max(1, len(record.results)):.1f} s a cycle); by the truth "
-          f"{sum(verdicts)}/{cycles} resting upright within {ALONG_MM:.0f} mm of the target"
+          f"{sum(verdicts)}/{cycles} resting upright within {ALONG_MM:.0f} mm along and "
+          f"{ACROSS_MM:.0f} mm across the jaws of the target"
           + (f" (median {np.median(errors):.1f} mm, max {max(errors):.1f} mm)" if errors else ""),
           flush=True)  # fmt: skip
     return 0 if done == cycles else 1
