@@ -459,22 +459,26 @@ async def test_a_place_cancelled_or_stopped_at_random_instants_leaves_the_rig_sa
     barred, no fault after a cancel, held exactly while the jaws were not told to open,
     and the next grasp works (after a release if it still held the object)."""
     rng = random.Random(19)
-    async with rig_api(0.5) as (sup, ctl, api, audit):
+    # Replies within 5 s: what is checked is where motion stops, not a loaded machine's pace.
+    # At a quarter of real speed a place lasts a few seconds: the instants fall inside it.
+    async with rig_api(0.25, timeout_s=5.0) as (sup, ctl, api, audit):
         arm = sup.devices["arm"]
         outcomes = []
-        for i in range(4):
+        await ready(sup)
+        for i in range(6):
             await _put_back(sup, api)
             done = await _grasp(api, ctl)
             assert done["outcome"] == "succeeded", done
             target = {"x_mm": 260.0, "y_mm": 45.0 if i % 2 else -45.0, "z_mm": 0.0}
             status, body = await api.post("place", target)
             assert status == 202, body
-            await asyncio.sleep(rng.uniform(0.05, 3.0))
+            await asyncio.sleep(rng.uniform(0.05, 1.0))
             stop = i % 2 == 1
+            phase = (await api.get(f"place/{body['id']}"))["phase"]
             status, _ = await api.post("stop" if stop else "grasp/cancel")
             assert status == 200
             place = await api.get(f"place/{body['id']}")
-            outcomes.append((place["outcome"], place["phase"]))
+            outcomes.append((place["outcome"], phase))
             assert place["state"] == "done", place
             assert place["outcome"] in ("faulted" if stop else "cancelled", "placed"), place
             if stop:
@@ -493,5 +497,5 @@ async def test_a_place_cancelled_or_stopped_at_random_instants_leaves_the_rig_sa
         await _put_back(sup, api)
         done = await _grasp(api, ctl)
         assert done["outcome"] == "succeeded", done
-        print("place outcomes (outcome, phase):", outcomes)
+        print("place outcomes (outcome, phase when cut):", outcomes)
         clean(audit)

@@ -72,9 +72,6 @@ class PlaceLoop:
         self.vergence = vergence
         self.record = record
         self.params = params or PlaceParams()
-        self.opened = False
-        """Whether the jaws were told to open (the grip is over from then on, whatever else
-        the place did)."""
         self.fault_reason: str | None = None
         """Set before cancelling for a fault or an e-stop: the outcome says faulted."""
         self.cancel_requested = False
@@ -124,7 +121,6 @@ class PlaceLoop:
 
     async def _open(self, record: PlaceRecord) -> None:
         record.phase = "opening"
-        self.opened = True
         await self.arm.open_jaw()
 
     async def run(self, grip: Grip | None) -> PlaceRecord:

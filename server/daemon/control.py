@@ -379,8 +379,8 @@ class ControlService:
                 await loop.run(grip)
         finally:
             self.supervisor.owners.release(PLACE, [names.ARM])
-            if loop.opened:
-                self._grip = None
+            # The grip ends when the open was written (the arm's commanded opening, which
+            # ``grip`` reads), not when the place meant to open: a cancel may drop it first.
             # Where the gripper was last seen was near where the object was: going back
             # there would sweep the jaws over the spot it was just set down on.
             self.search_memory.forget()
