@@ -411,15 +411,18 @@ class ControlService:
         ``reason``: a fault or an e-stop (the outcome says faulted; the supervisor has
         halted and latched the devices). Without one it is the operator's cancel: the
         devices are stopped where they are, their halt cleared, and left ready."""
+        # What runs is judged now, before anything awaits: an e-stop's fault events cancel
+        # the tasks meanwhile (``_on_event``), and they count as cancelled here all the same.
+        ran = [t is not None and not t.done() for t in (self.demo_task, self._task,
+                                                        self._place_task)]  # fmt: skip
         demo = self.demo_task
-        demo_ran = demo is not None and not demo.done()
-        if demo is not None and demo_ran:
+        if demo is not None and ran[0]:
             demo.cancel()  # first, so that it starts nothing more
-        grasp, place = await asyncio.gather(self._cancel_grasp(reason), self._cancel_place(reason))
-        if demo is not None and demo_ran:
+        await asyncio.gather(self._cancel_grasp(reason), self._cancel_place(reason))
+        if demo is not None and ran[0]:
             with contextlib.suppress(asyncio.CancelledError):
                 await demo
-        return grasp or place or demo_ran
+        return any(ran)
 
     async def _cancel_place(self, reason: str | None) -> bool:
         task, loop = self._place_task, self._place_loop
