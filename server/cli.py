@@ -98,9 +98,10 @@ def _add_serve(sub: Subparsers[argparse.ArgumentParser], common: argparse.Argume
 
 
 def _add_demo(sub: Subparsers[argparse.ArgumentParser], common: argparse.ArgumentParser) -> None:
+    from server.logs import LEVELS
+
     p = sub.add_parser(
         "demo",
-        parents=[common],
         help="on the embedded rig: grasp the object, set it down elsewhere, again",
         description="Start the daemon on the embedded simulated rig, then grasp the object and"
         " put it down at a random free spot in view, N times; each cycle's outcome, then a"
@@ -111,7 +112,10 @@ def _add_demo(sub: Subparsers[argparse.ArgumentParser], common: argparse.Argumen
     p.add_argument(
         "--time-scale", type=float, metavar="X", help="device time per wall second (default 1)"
     )
-    p.set_defaults(func=_demo, log_level="warning")
+    # Its own --log-level: warnings only by default, the cycles' lines are the output (a
+    # set_defaults here would change the shared option's default for every subcommand).
+    p.add_argument("--log-level", choices=LEVELS, default="warning", help="least severe logged")
+    p.set_defaults(func=_demo)
 
 
 def _demo(args: argparse.Namespace) -> int:
