@@ -18,6 +18,10 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import api_support
 import numpy as np
@@ -202,3 +206,39 @@ async def test_the_demo_runs_cycles_and_refuses_other_motion(rig) -> None:
     along, across = placed_error(truth.base_mm, last)
     assert abs(along) <= ALONG_MM and across <= ACROSS_MM
     assert record.as_dict()["succeeded"] == 3
+
+
+async def test_the_demo_over_the_api_owns_the_rig_until_cancelled(call, rig) -> None:
+    sup, ctl = rig
+    status, d = await call("demo.start", {"cycles": 5, "seed": 3})
+    assert status == 202 and d["cycles"] == 5, d
+    status, body = await call("grasp.start", {})
+    assert status == 409 and body["error"]["code"] == "demo_running", body
+    status, body = await call("demo.start", {"cycles": 1})
+    assert status == 409 and body["error"]["code"] == "demo_running", body
+    await until(lambda: ctl.demo.results and ctl.demo.results[0].wall_s > 0, 60, "a cycle")
+    status, body = await call("demo.cancel", {})
+    assert status == 200 and body["cancelled"] is True
+    status, demo = await call("demo.get", {})
+    assert demo["state"] == "cancelled" and demo["results"][0]["place_outcome"] == "placed", demo
+    assert ctl.running is None and ctl.placing is None
+    assert all(dev.fault is None for dev in sup.devices.values())
+    status, body = await call("demo.cancel", {})
+    assert body["cancelled"] is False
+
+
+def test_graspd_demo_prints_each_cycle_and_a_summary(tmp_path) -> None:
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run(
+        [sys.executable, "-m", "server", "demo", "--cycles", "2", "--time-scale", "0"],
+        capture_output=True, text=True, timeout=300, cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": str(root)},
+    )  # fmt: skip
+    lines = proc.stdout.splitlines()
+    assert [ln.split(":")[0] for ln in lines if ln.startswith("cycle")] == [
+        "cycle   1/2",
+        "cycle   2/2",
+    ], proc.stdout + proc.stderr
+    assert lines[-1].startswith("summary: 2/2 cycles succeeded"), proc.stdout
+    assert "by the truth 2/2 resting upright" in lines[-1]
+    assert proc.returncode == 0

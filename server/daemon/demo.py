@@ -114,7 +114,15 @@ async def _place(
     place = control.start_place((float(spot[0]), float(spot[1]), float(spot[2])), demo=True)
     cycle.place = place.id
     await control.wait_place(place.id)
+    _cancelled()
     cycle.place_outcome, cycle.reason = place.outcome, place.reason
+
+
+def _cancelled() -> None:
+    """Raise if the demo was cancelled while it waited (the service's waits swallow it)."""
+    task = asyncio.current_task()
+    if task is not None and task.cancelling():
+        raise asyncio.CancelledError
 
 
 async def _cycle(
@@ -126,6 +134,7 @@ async def _cycle(
         grasp = control.start_grasp(demo=True)
         cycle.grasp = grasp.id
         await control.wait(grasp.id)
+        _cancelled()
         cycle.grasp_outcome, cycle.reason = str(grasp.outcome), grasp.reason
         cycle.repetitions = len(grasp.repetitions)
     else:  # held already (an earlier cycle's place did not happen): put it down
