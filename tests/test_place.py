@@ -242,3 +242,16 @@ def test_graspd_demo_prints_each_cycle_and_a_summary(tmp_path) -> None:
     assert lines[-1].startswith("summary: 2/2 cycles succeeded"), proc.stdout
     assert "by the truth 2/2 resting upright" in lines[-1]
     assert proc.returncode == 0
+
+
+async def test_the_routes_are_json_rpc_methods_too(api, rig) -> None:
+    call = Caller(api, "jsonrpc")
+    try:
+        status, body = await call("place.start", {"x_mm": 300.0, "y_mm": 50.0, "z_mm": 0.0})
+        assert status == 409, body
+        status, body = await call("place.held", {})
+        assert status == 200 and body == {"held": None}
+        status, body = await call("demo.get", {})
+        assert status == 404, body
+    finally:
+        await call.close()
