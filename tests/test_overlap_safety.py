@@ -472,7 +472,7 @@ async def test_a_place_cancelled_or_stopped_at_random_instants_leaves_the_rig_sa
             target = {"x_mm": 260.0, "y_mm": 45.0 if i % 2 else -45.0, "z_mm": 0.0}
             status, body = await api.post("place", target)
             assert status == 202, body
-            await asyncio.sleep(rng.uniform(0.05, 1.0))
+            await asyncio.sleep(rng.uniform(0.0, 0.8))
             stop = i % 2 == 1
             phase = (await api.get(f"place/{body['id']}"))["phase"]
             status, _ = await api.post("stop" if stop else "grasp/cancel")
