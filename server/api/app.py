@@ -19,6 +19,7 @@ from server.api import (
     endpoints_session,
     endpoints_sim,
     endpoints_state,
+    endpoints_target,
 )
 from server.api.auth import Auth
 from server.api.context import API_STATE, ApiState, rig_state
@@ -50,6 +51,7 @@ def registry() -> Registry:
             *endpoints_state.ENDPOINTS,
             *endpoints_grasp.ENDPOINTS,
             *endpoints_place.ENDPOINTS,
+            *endpoints_target.ENDPOINTS,
             *endpoints_safety.ENDPOINTS,
             *endpoints_jog.ENDPOINTS,
             *endpoints_sim.ENDPOINTS,
@@ -89,7 +91,9 @@ def make_app(
         ),
         registry=reg,
         telemetry=telemetry,
-        streams=CameraStreams(supervisor, settings.stream_fps, settings.jpeg_quality),
+        streams=CameraStreams(
+            supervisor, settings.stream_fps, settings.jpeg_quality, control.target
+        ),
     )
 
     middlewares = [errors_middleware, dashboard()]  # dashboard: web/ at / and /static/

@@ -35,6 +35,7 @@ from server.control.loops import (
 )
 from server.control.place import Grip, PlaceParams, place_plan
 from server.control.placing import PlaceLoop, PlaceRecord
+from server.control.target import TargetTrack
 from server.daemon.config import ControlConfig
 from server.daemon.supervisor import Supervisor
 from server.daemon.watchdog import Watchdog
@@ -90,6 +91,8 @@ class ControlService:
         self._unsubscribe: Callable[[], None] | None = None
         self.search_memory = SearchMemory()
         """Where the gripper was last seen, for the next grasp's search (one per session)."""
+        self.target = TargetTrack()
+        """The operator's chosen object (empty: the default rule's), kept by every loop."""
         self._stand_at: dict[str, Any] | None = None
         self._fault_hold = False
         """Vergence is held while a device is faulted: the supervisor's halt-all must last."""
@@ -138,7 +141,7 @@ class ControlService:
         ptus = {s: sup.device(names.ptu(s), PanTiltBase) for s in names.SIDES}
         cameras = {s: sup.device(names.camera(s), CameraBase) for s in names.SIDES}
         # The cameras beat the watchdog on each look.
-        return RigHandles(arm, ptus, self.watchdog.cameras(cameras))
+        return RigHandles(arm, ptus, self.watchdog.cameras(cameras), self.target)
 
     def _watched(self) -> str | None:
         """The loop that moves devices now, for the watchdog."""
@@ -171,6 +174,18 @@ class ControlService:
 
     def set_vergence(self, on: bool) -> None:
         self.vergence.enabled = on
+
+    async def choose_target(self, side: str, uv: tuple[float, float]) -> dict[str, Any]:
+        """The operator clicked ``uv`` in ``side``'s image: that object is the one to grasp
+        (raises NoCandidate; GraspBusy while a grasp runs)."""
+        if self.running is not None:
+            raise GraspBusy("a grasp is running: choose before it starts")
+        self.supervisor.require_clear()
+        return {"target": await self.vergence.choose(side, uv)}
+
+    def clear_target(self) -> dict[str, Any]:
+        self.target.clear()
+        return {"target": self.target.as_dict()}
 
     # -- grasps ------------------------------------------------------------------------------
 
@@ -265,6 +280,8 @@ class ControlService:
         try:
             with contextlib.suppress(asyncio.CancelledError):
                 await loop.run(record)
+            if record.outcome == Outcome.SUCCEEDED:
+                self.target.clear()  # in the jaws now: the next grasp is chosen afresh
         finally:
             self.supervisor.owners.release(GRASP, movers)
             if record.outcome == Outcome.SUCCEEDED and loop.grip is not None:

@@ -3,38 +3,33 @@
 The paper's image processor binarised the frames; we get grey levels under uneven light, so
 the threshold is relative to a local background estimate: a min-filtered, blurred
 low-resolution copy of the frame (bright blobs are small, so the minimum filter removes
-them and keeps the lighting).
+them and keeps the lighting), upsampled to the frame. Then the components of the bright
+pixels, each measured by its moments weighted by its contrast over the background.
 
-Coarse to fine: the full-resolution threshold level is a bilinear interpolation of the
-low-resolution one, so over each ``background_scale``-square tile it is at least the least
-of the 3 × 3 low-resolution levels around the tile. A tile whose brightest pixel stays below
-that bound holds no bright pixel; only boxes around the other tiles (a few per cent of a
-frame) get the full-resolution background, threshold, components and contrast. The result
-is that of thresholding and labelling the whole frame (``segment_whole_frame``, which also
-serves frame sizes that are not a multiple of the scale), to the bit.
+Coarse to fine, because full-resolution passes over the whole frame are what costs (under
+load each is a few hundred microseconds): the upsampled background over a tile is at least
+the least of the 3 × 3 low-resolution values round it, so a tile whose brightest pixel is
+not above that plus the contrast holds no bright pixel. Only boxes round the other tiles
+(a few per cent of a frame) are upsampled, thresholded and labelled.
 """
 
 from __future__ import annotations
 
-import functools
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from server.pipeline import kernels
-
 _ERODE = np.ones((7, 7), np.uint8)
 _AROUND = np.ones((3, 3), np.uint8)
+_NEAR = np.ones((5, 5), np.uint8)
 PAD = 3
-"""Pixels around a blob's box that ``axis_length`` reads by default (and ``segment`` keeps)."""
-MERGE_SLACK_PX = 65536
-"""Two boxes of candidate tiles are measured as one when their union adds at most this many
-pixels: a box's fixed cost (a dozen OpenCV calls) is worth about that many pixels' work."""
+"""Pixels around a blob's box that ``axis_length`` reads by default."""
 MAX_BOXES = 32
-"""More separate boxes than this: one box round them all (a noisy frame)."""
+"""More separate boxes of candidate tiles than this: one box round them all."""
+MERGE_SLACK_PX = 65536
+"""Two boxes are measured as one when their union adds at most this many pixels."""
 
 
 @dataclass(frozen=True)
@@ -73,58 +68,37 @@ class SegmentationParams:
     """Downsampling factor of the background estimate."""
 
 
-# -- the background -----------------------------------------------------------------------------
+# -- the background and the threshold -----------------------------------------------------------
 
 
 def tile_stats(img: np.ndarray, s: int) -> tuple[np.ndarray, np.ndarray]:
-    """The sum (uint16, s at most 16) and the brightest pixel of every s × s tile (the
-    frame's size a multiple of s): one compiled pass over the frame."""
-    img = np.ascontiguousarray(img)
-    if s == kernels.TILE_STATS_SCALE:
-        return kernels.tile_stats_8(img)
-    return kernels.tile_stats(img, s)
+    """The mean (rounded) and the brightest pixel of every s × s tile (uint8; the frame's
+    size a multiple of s, s at most 16): down the rows of each band of s, then across."""
+    h, w = img.shape
+    band = img.reshape(h // s, s, w)
+    top, total = band[:, 0].copy(), band[:, 0].astype(np.uint16)
+    for k in range(1, s):
+        np.maximum(top, band[:, k], out=top)
+        np.add(total, band[:, k], out=total)
+    tops, sums = top[:, 0::s].copy(), total[:, 0::s].copy()
+    for k in range(1, s):
+        np.maximum(tops, top[:, k::s], out=tops)
+        np.add(sums, total[:, k::s], out=sums)
+    return np.asarray(cv2.convertScaleAbs(sums, alpha=1.0 / (s * s))), tops
 
 
-def _tile_sums(img: np.ndarray, s: int) -> np.ndarray:
-    return tile_stats(img, s)[0]
-
-
-def tile_max(img: np.ndarray, s: int) -> np.ndarray:
-    """The brightest pixel of every s × s tile (the frame's size a multiple of s)."""
-    return tile_stats(img, s)[1]
-
-
-def _area_mean(sums: np.ndarray, s: int) -> np.ndarray:
-    return np.asarray(cv2.convertScaleAbs(sums, alpha=1.0 / (s * s)))
-
-
-@functools.cache
-def _sums_are_area(h: int, w: int, s: int) -> bool:
-    """Whether this OpenCV's INTER_AREA reduction of an h × w frame by s is the tile mean
-    rounded half to even, as its generic integer-scale path computes it (by 2 it rounds
-    half up); checked once per size."""
-    if s < 2 or s > 16 or h % s or w % s:
-        return False
-    img = np.random.default_rng(h * 7919 + w).integers(0, 256, (h, w), dtype=np.uint8)
-    img[: h // 2, : w // 2] = 255  # the largest sums
-    ref = cv2.resize(img, (w // s, h // s), interpolation=cv2.INTER_AREA)
-    return bool(np.array_equal(_area_mean(_tile_sums(img, s), s), ref))
-
-
-def _from_mean(mean: np.ndarray) -> np.ndarray:
+def from_mean(mean: np.ndarray) -> np.ndarray:
+    """The background estimate from the low-resolution mean (``tile_stats``)."""
     return np.asarray(cv2.blur(cv2.erode(mean, _ERODE), (5, 5)))
 
 
-def background_small(
-    img: np.ndarray, params: SegmentationParams, sums: np.ndarray | None = None
-) -> np.ndarray:
-    """The background estimate at 1 / ``background_scale`` of the frame's size (``sums``:
-    the frame's ``tile_stats`` sums, if at hand)."""
+def background_small(img: np.ndarray, params: SegmentationParams) -> np.ndarray:
+    """The background estimate at 1 / ``background_scale`` of the frame's size."""
     h, w = img.shape
     s = params.background_scale
-    if _sums_are_area(h, w, s):  # the same, in a fraction of the time
-        return _from_mean(_area_mean(_tile_sums(img, s) if sums is None else sums, s))
-    return _from_mean(cv2.resize(img, (w // s, h // s), interpolation=cv2.INTER_AREA))
+    return from_mean(
+        cv2.resize(img, (max(1, w // s), max(1, h // s)), interpolation=cv2.INTER_AREA)
+    )
 
 
 def background(img: np.ndarray, params: SegmentationParams) -> np.ndarray:
@@ -135,6 +109,19 @@ def background(img: np.ndarray, params: SegmentationParams) -> np.ndarray:
     )
 
 
+def upsample(small: np.ndarray, s: int, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+    """The whole frame's upsample of ``small`` by s over columns x0 … x1 - 1 and rows
+    y0 … y1 - 1, from a crop one low-resolution pixel wider than the rectangle all round:
+    each pixel then has the same four source pixels as in the whole (the crop's own edge
+    clamping falls outside the rectangle, except where the frame ends too)."""
+    sh, sw = small.shape
+    cx0, cy0 = max(0, x0 // s - 1), max(0, y0 // s - 1)
+    cx1, cy1 = min(sw, -(-x1 // s) + 1), min(sh, -(-y1 // s) + 1)
+    crop = small[cy0:cy1, cx0:cx1]
+    up = cv2.resize(crop, ((cx1 - cx0) * s, (cy1 - cy0) * s), interpolation=cv2.INTER_LINEAR)
+    return np.asarray(up[y0 - cy0 * s : y1 - cy0 * s, x0 - cx0 * s : x1 - cx0 * s])
+
+
 def binarise(img: np.ndarray, params: SegmentationParams) -> tuple[np.ndarray, np.ndarray]:
     """Mask of bright pixels (uint8 0/255) and the background it was measured against."""
     bg = background(img, params)
@@ -142,87 +129,78 @@ def binarise(img: np.ndarray, params: SegmentationParams) -> tuple[np.ndarray, n
     return np.asarray(cv2.compare(img, level, cv2.CMP_GT)), bg
 
 
-class Background:
-    """A frame's full-resolution background on any rectangle: from the whole-frame upsample
-    (``full``), or for the rectangle alone from the low-resolution estimate.
+def contrast_weights(img: np.ndarray, bg: np.ndarray, params: SegmentationParams) -> np.ndarray:
+    """The moment weights: the grey level above the background on bright pixels (above
+    ``contrast``), saturated at twice it (the interior weighs evenly whatever the light,
+    while anti-aliased edge pixels keep the centroid sub-pixel), 0 elsewhere, so that the
+    weights are also the mask."""
+    weights = np.asarray(cv2.subtract(img, bg))
+    cv2.threshold(weights, params.contrast, 0, cv2.THRESH_TOZERO, dst=weights)
+    cv2.min(weights, 2 * params.contrast, dst=weights)
+    return weights
 
-    The upsample by exactly ``scale`` of a crop of the estimate has the whole frame's values
-    wherever a pixel's source coordinate falls between two of the crop's pixels: the same
-    source pixels and weights (the coordinate moves by a whole number of pixels with the
-    crop). That is all but the outer half scale of the crop, where it would fall outside
-    and is clamped instead (unless the crop reaches the frame's edge, as the whole does).
+
+def _area(b: tuple[int, int, int, int]) -> int:
+    return (b[2] - b[0]) * (b[3] - b[1])
+
+
+def candidate_boxes(
+    tops: np.ndarray, small: np.ndarray, params: SegmentationParams
+) -> list[tuple[int, int, int, int]]:
+    """Disjoint boxes (x0, y0, x1, y1, in tiles) that hold every component whole.
+
+    A component's pixels are 8-connected and lie in tiles that can hold a bright pixel, so
+    its tiles are an 8-connected group, inside the box of the group's outer contour (or of
+    the group round it, if it lies in a hole of one). Boxes that overlap are merged, so no
+    component reaches from one box into another; so are boxes whose union adds at most
+    ``MERGE_SLACK_PX`` pixels: a box costs a dozen OpenCV calls whatever its size.
     """
-
-    def __init__(self, small: np.ndarray, scale: int, full: np.ndarray | None = None) -> None:
-        self.small, self.scale, self.full = small, scale, full
-
-    def upsample(self, x0: int, y0: int, x1: int, y1: int) -> tuple[int, int, np.ndarray]:
-        """An upsampled crop (its top-left corner in the frame, and it) with the whole
-        frame's background over columns x0 … x1 - 1 and rows y0 … y1 - 1."""
-        if self.full is not None:
-            return x0, y0, self.full[y0:y1, x0:x1]
-        s, half = self.scale, self.scale // 2
-        sh, sw = self.small.shape
-        cx0, cy0 = max(0, (x0 - half) // s), max(0, (y0 - half) // s)
-        cx1, cy1 = min(sw, -(-(x1 + half) // s)), min(sh, -(-(y1 + half) // s))
-        up = cv2.resize(
-            self.small[cy0:cy1, cx0:cx1],
-            ((cx1 - cx0) * s, (cy1 - cy0) * s),
-            interpolation=cv2.INTER_LINEAR,
-        )
-        return cx0 * s, cy0 * s, np.asarray(up)
-
-    def region(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
-        """Background (uint8) over columns x0 … x1 - 1 and rows y0 … y1 - 1."""
-        ox, oy, up = self.upsample(x0, y0, x1, y1)
-        return up[y0 - oy : y1 - oy, x0 - ox : x1 - ox]
-
-
-@functools.cache
-def crops_exact(h: int, w: int, s: int) -> bool:
-    """Whether this OpenCV upsamples crops of an (h / s) × (w / s) image by s to the whole's
-    values, as ``Background.region`` needs (its fixed-point bilinear arithmetic the same at
-    every position of a row; checked once per size)."""
-    rng = np.random.default_rng(h * 7919 + w * 31 + s)
-    small = rng.integers(0, 256, (h // s, w // s), dtype=np.uint8)
-    full = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
-    bg = Background(small, s)
-    boxes = [(0, 0, w, h), (0, 0, 1, 1), (w - 1, h - 1, w, h), (0, h - s, w, h)]
-    for _ in range(32):
-        x0, y0 = int(rng.integers(0, w)), int(rng.integers(0, h))
-        x1 = int(rng.integers(x0 + 1, min(w, x0 + 40 * s) + 1))
-        y1 = int(rng.integers(y0 + 1, min(h, y0 + 40 * s) + 1))
-        boxes.append((x0, y0, x1, y1))
-    return all(np.array_equal(bg.region(*b), full[b[1] : b[3], b[0] : b[2]]) for b in boxes)
+    slack = MERGE_SLACK_PX // params.background_scale**2
+    # The least threshold level round each tile (255 where none can be exceeded).
+    # A tile passes if its brightest pixel reaches it: GE, a grey level of margin.
+    least = cv2.erode(cv2.add(small, params.contrast), _AROUND)
+    cand = cv2.compare(tops, least, cv2.CMP_GE)
+    contours, _ = cv2.findContours(cand, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    rects = [cv2.boundingRect(c) for c in contours]
+    if len(rects) > MAX_BOXES:  # a noisy frame: one box round them all
+        rects = [cv2.boundingRect(cand)]
+    boxes = [(x, y, x + w, y + h) for x, y, w, h in rects]
+    merged = True
+    while merged:  # passes until no two overlap (few: the boxes are few)
+        merged, out = False, list[tuple[int, int, int, int]]()
+        for b in boxes:
+            for k, a in enumerate(out):
+                u = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+                overlap = a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+                if overlap or _area(u) - _area(a) - _area(b) <= slack:
+                    out[k], merged = u, True
+                    break
+            else:
+                out.append(b)
+        boxes = out
+    return boxes
 
 
 # -- segmentation -------------------------------------------------------------------------------
 
 
-Window = tuple[tuple[int, int, int, int], int, int, np.ndarray]
-"""Contrast over the background, 0 below it (uint8), kept round a box: the rectangle
-(x0, y0, x1, y1) where it holds, the array's top-left corner in the frame, the array."""
-
-
 class Segmentation:
-    """The blobs of one frame, and what measuring them further reads: each blob's pixels and
-    the frame's contrast over its background, kept round the blobs (a few pixels beyond
-    their boxes); elsewhere computed on demand from the frame, which must not change
-    meanwhile. Nothing of the frame's size is kept."""
+    """The blobs of one frame with their weights, and what measuring them further reads:
+    the frame and its background estimate (the frame must not change meanwhile)."""
 
     def __init__(
         self,
         blobs: list[Blob],
         image: np.ndarray,
-        bg: Background,
         weights: dict[int, np.ndarray],
-        windows: list[Window],
+        small: np.ndarray,
+        scale: int,
+        full: np.ndarray | None = None,
     ) -> None:
         self.blobs = blobs
         self.image = image
-        self._bg = bg
         self._weights = weights
-        self._windows = windows
+        self._small, self._scale, self._full = small, scale, full
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -238,49 +216,33 @@ class Segmentation:
         """The blob's pixels (bool) over its bounding box."""
         return np.asarray(self._weights[blob.label] != 0)
 
-    def contrast(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
-        """Grey level above the local background (float32, negative below it) over columns
-        x0 … x1 - 1 and rows y0 … y1 - 1."""
-        img = self.image[y0:y1, x0:x1]
-        return np.asarray(cv2.subtract(img, self._bg.region(x0, y0, x1, y1), dtype=cv2.CV_32F))
+    def background(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+        """The full-resolution background (uint8) over columns x0 … x1 - 1, rows y0 … y1 - 1."""
+        if self._full is not None:
+            return self._full[y0:y1, x0:x1]
+        return upsample(self._small, self._scale, x0, y0, x1, y1)
 
     def above(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
         """Grey level above the local background, 0 below it (uint8), over the rectangle."""
-        for (u0, v0, u1, v1), ox, oy, win in self._windows:
-            if u0 <= x0 and v0 <= y0 and x1 <= u1 and y1 <= v1:
-                return win[y0 - oy : y1 - oy, x0 - ox : x1 - ox]
         img = self.image[y0:y1, x0:x1]
-        return np.asarray(cv2.subtract(img, self._bg.region(x0, y0, x1, y1)))
-
-
-def _weights(above: np.ndarray, params: SegmentationParams) -> np.ndarray:
-    """Moment weights: the contrast over the background on bright pixels (above ``contrast``),
-    saturated (the interior weighs evenly whatever the light, while anti-aliased edge pixels
-    keep the centroid sub-pixel); 0 elsewhere, so that they are also the mask."""
-    _, bright = cv2.threshold(above, params.contrast, 0, cv2.THRESH_TOZERO)
-    cv2.threshold(bright, 2 * params.contrast, 0, cv2.THRESH_TRUNC, dst=bright)
-    return np.asarray(bright)
+        return np.asarray(cv2.subtract(img, self.background(x0, y0, x1, y1)))
 
 
 def _measure(area: int, weight: np.ndarray, x: int, y: int, label: int) -> Blob | None:
     """A component's blob from its weights over its bounding box at (x, y)."""
     h, w = weight.shape
-    # uint8 weights: always an image to cv2.moments (a float32 array two columns wide would
-    # be read as a list of points), with the sums of float32 ones (whole numbers, exact).
-    m = cv2.moments(weight)
+    m = cv2.moments(weight)  # uint8: always an image (never read as a list of points)
     m00 = m["m00"]
     if m00 <= 0:
         return None
-    cu, cv = m["m10"] / m00, m["m01"] / m00
     mu20, mu02, mu11 = m["mu20"] / m00, m["mu02"] / m00, m["mu11"] / m00
     common = math.sqrt(max(0.0, ((mu20 - mu02) / 2) ** 2 + mu11**2))
     l1 = (mu20 + mu02) / 2 + common
     l2 = max((mu20 + mu02) / 2 - common, 1e-9)
-    theta = 0.5 * float(np.arctan2(2 * mu11, mu20 - mu02))
     return Blob(
         area=float(area),
-        centroid=(x + cu, y + cv),
-        orientation=theta,
+        centroid=(x + m["m10"] / m00, y + m["m01"] / m00),
+        orientation=0.5 * math.atan2(2 * mu11, mu20 - mu02),
         length=math.sqrt(12 * l1),
         width=math.sqrt(12 * l2),
         bbox=(x, y, w, h),
@@ -288,193 +250,71 @@ def _measure(area: int, weight: np.ndarray, x: int, y: int, label: int) -> Blob 
     )
 
 
-Found = tuple[tuple[int, int], Blob, np.ndarray]
-"""A blob, its first pixel in raster order (row, column) and its weights."""
-
-
-def _segmentation(
-    img: np.ndarray, bg: Background, found: list[Found], windows: list[Window]
-) -> Segmentation:
-    # In the whole frame's findContours order: outer contours by their first pixel (where
-    # the raster scan meets them, where they start), last first.
-    found.sort(key=lambda f: f[0], reverse=True)
-    blobs = [b for _, b, _ in found]
-    return Segmentation(blobs, img, bg, {b.label: wt for _, b, wt in found}, windows)
-
-
-def segment_whole_frame(img: np.ndarray, params: SegmentationParams | None = None) -> Segmentation:
-    """``segment`` by thresholding and labelling the whole frame: the reference, and the
-    path for frame sizes that are not a multiple of the background scale."""
-    params = params or SegmentationParams()
-    mask, full = binarise(img, params)
-    above = np.asarray(cv2.subtract(img, full))
-    weights = np.asarray(cv2.min(above, 2 * params.contrast))
-    # Labels alone, and boxes from the components' outer contours: the statistics pass of
-    # connectedComponentsWithStats walks every pixel, background included.
-    _, labels = cv2.connectedComponents(mask, connectivity=8)
-    contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
-    found: list[Found] = []
-    for k, contour in enumerate(contours):
-        if hierarchy[0][k][3] != -1:
-            continue  # a hole's boundary, not a component's
-        x, y, w, h = cv2.boundingRect(contour)
-        cx, cy = int(contour[0, 0, 0]), int(contour[0, 0, 1])
-        i = int(labels[cy, cx])
-        roi_lab = labels[y : y + h, x : x + w] == i
-        area = int(np.count_nonzero(roi_lab))
-        if area < params.min_area:
-            continue
-        weight = weights[y : y + h, x : x + w] * roi_lab
-        blob = _measure(area, weight, x, y, i)
-        if blob is not None:
-            found.append(((cy, cx), blob, weight))
-    bg = Background(np.empty((0, 0), np.uint8), 1, full)
-    h, w = img.shape
-    return _segmentation(img, bg, found, [((0, 0, w, h), 0, 0, above)])
-
-
-def candidate_boxes(
-    tile_top: np.ndarray, small: np.ndarray, params: SegmentationParams
-) -> list[list[int]]:
-    """Disjoint boxes [x0, y0, x1, y1] (in tiles) that hold every component of the frame whole.
-
-    ``tile_top`` is every tile's brightest pixel (``tile_stats``). A tile can hold a bright
-    pixel only if that pixel exceeds the least threshold level of the 3 × 3 low-resolution
-    pixels round the tile; it is kept if it reaches it (a grey level of margin). A
-    component's pixels are 8-connected and lie in kept tiles, so its tiles are an 8-connected
-    group: in the box of the group's outer contour on the tile grid, or of the group round
-    it if it lies in a hole of one. Boxes that overlap, or are near (``MERGE_SLACK_PX``), are
-    merged: then no box holds part of another's components (a component reaching past a
-    box's edge would share a group with the box's tiles).
-    """
-    s = params.background_scale
-    lo = cv2.erode(cv2.add(small, params.contrast), _AROUND)
-    cand = cv2.compare(tile_top, lo, cv2.CMP_GE)
-    contours, _ = cv2.findContours(cand, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    boxes = []
-    for c in contours:
-        x, y, w, h = cv2.boundingRect(c)
-        boxes.append([x, y, x + w, y + h])
-    if len(boxes) > MAX_BOXES:
-        x, y, w, h = cv2.boundingRect(cand)
-        return [[x, y, x + w, y + h]]
-    slack = MERGE_SLACK_PX / (s * s)
-
-    def area(b: list[int]) -> int:
-        return (b[2] - b[0]) * (b[3] - b[1])
-
-    changed = True
-    while changed:  # passes until no two boxes merge (few: the boxes are few)
-        changed = False
-        out: list[list[int]] = []
-        for b in boxes:
-            for k, a in enumerate(out):
-                u = [min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3])]
-                overlap = a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
-                if overlap or area(u) - area(a) - area(b) <= slack:
-                    out[k] = u
-                    changed = True
-                    break
-            else:
-                out.append(b)
-        boxes = out
-    return boxes
-
-
-def _disjoint(rects: Sequence[Sequence[int]]) -> bool:
-    """Whether no two of the boxes (x, y, w, h) overlap."""
-    for i, (x, y, w, h) in enumerate(rects):
-        for u, v, ww, hh in rects[i + 1 :]:
-            if x < u + ww and u < x + w and y < v + hh and v < y + h:
-                return False
-    return True
-
-
-def _components(
-    weights: np.ndarray, x0: int, y0: int, first_label: int, params: SegmentationParams
-) -> tuple[list[Found], int]:
-    """The blobs of a box's ``weights`` (at x0, y0 in the frame; 0 off the bright pixels)
-    and the next free label."""
+def components(
+    weights: np.ndarray, params: SegmentationParams, x0: int = 0, y0: int = 0, label: int = 0
+) -> dict[Blob, np.ndarray]:
+    """The 8-connected components of the nonzero ``weights`` (whose top-left pixel is
+    (x0, y0) in the frame) of at least ``min_area`` pixels: each blob and its weights over
+    its bounding box, numbered from ``label``."""
+    # Outer contours give the components' boxes without a labelling pass (OpenCV's
+    # connectedComponentsWithStats is several times slower than all of this); in RETR_CCOMP
+    # every component's outer boundary is at the top level, islands in holes too.
     contours, hierarchy = cv2.findContours(weights, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
-    if not contours:
-        return [], first_label
-    parents = hierarchy[0][:, 3].tolist()
-    outer = [c for c, parent in zip(contours, parents, strict=True) if parent < 0]
+    outer = [c for k, c in enumerate(contours) if hierarchy[0][k][3] < 0]
     rects = [cv2.boundingRect(c) for c in outer]
-    # A component has one outer contour. When the components' boxes do not overlap, each
-    # box holds its component's pixels alone: no labelling needed.
-    labels = None
-    if len(rects) > 1 and (len(rects) > 8 or not _disjoint(rects)):
-        labels = cv2.connectedComponents(weights, connectivity=8)[1]
-    found: list[Found] = []
+    found: dict[Blob, np.ndarray] = {}
     for n, (contour, (x, y, w, h)) in enumerate(zip(outer, rects, strict=True)):
-        cx, cy = int(contour[0, 0, 0]), int(contour[0, 0, 1])
+        if w * h < params.min_area:
+            continue  # too few pixels whatever it holds (noise: most contours)
         weight = weights[y : y + h, x : x + w]
-        label = first_label + n
-        if labels is not None:
-            i = int(labels[cy, cx])
-            weight = weight * (labels[y : y + h, x : x + w] == i)
-            label = first_label + i - 1
+        # Another component reaching into the box: keep the pixels connected to the contour.
+        others = (r for k, r in enumerate(rects) if k != n)
+        if any(u < x + w and x < u + uw and v < y + h and y < v + vh for u, v, uw, vh in others):
+            count, labels = cv2.connectedComponents(weight, connectivity=8)
+            if count > 2:
+                cx, cy = contour[0, 0]
+                weight = weight * (labels == labels[cy - y, cx - x])
         area = cv2.countNonZero(weight)
         if area < params.min_area:
             continue
-        blob = _measure(area, weight, x0 + x, y0 + y, label)
+        blob = _measure(area, weight, x0 + x, y0 + y, label + n)
         if blob is not None:
-            found.append(((y0 + cy, x0 + cx), blob, weight))
-    return found, first_label + len(outer)
+            found[blob] = weight
+    return found
 
 
-def segment_boxes(
-    img: np.ndarray, small: np.ndarray, boxes: list[list[int]], params: SegmentationParams
-) -> Segmentation:
-    """The blobs in ``boxes`` (``candidate_boxes``): the full-resolution background,
-    threshold, components and moments there alone."""
-    h, w = img.shape
+def segment_whole(img: np.ndarray, params: SegmentationParams) -> Segmentation:
+    """``segment`` over the whole frame: the background upsampled, thresholded, labelled."""
+    bg = background(img, params)
+    found = components(contrast_weights(img, bg, params), params)
+    by_label = {b.label: wt for b, wt in found.items()}
+    return Segmentation(list(found), img, by_label, bg, 1, full=bg)
+
+
+def segment_tiled(img: np.ndarray, params: SegmentationParams) -> Segmentation:
+    """``segment`` coarse to fine (the frame's size a multiple of the background scale)."""
     s = params.background_scale
-    bg = Background(small, s)
-    found: list[Found] = []
-    windows: list[Window] = []
-    label = 1
-    for tx0, ty0, tx1, ty1 in boxes:
+    mean, tops = tile_stats(img, s)
+    small = from_mean(mean)
+    found: dict[Blob, np.ndarray] = {}
+    for n, (tx0, ty0, tx1, ty1) in enumerate(candidate_boxes(tops, small, params)):
         x0, y0, x1, y1 = tx0 * s, ty0 * s, tx1 * s, ty1 * s
-        # The contrast a little beyond the box too, where axis_length reads it.
-        pad = (max(0, x0 - PAD), max(0, y0 - PAD), min(w, x1 + PAD), min(h, y1 + PAD))
-        ox, oy, up = bg.upsample(*pad)
-        uh, uw = up.shape
-        # Contiguous operands: OpenCV's arithmetic on strided ones is several times slower.
-        window = np.asarray(cv2.subtract(np.ascontiguousarray(img[oy : oy + uh, ox : ox + uw]), up))
-        windows.append((pad, ox, oy, window))
-        # img > background + contrast (saturated at 255) is img - background > contrast.
-        weights = _weights(window[y0 - oy : y1 - oy, x0 - ox : x1 - ox], params)
-        more, label = _components(weights, x0, y0, label, params)
-        found += more
-    return _segmentation(img, bg, found, windows)
-
-
-def segment_tiled(img: np.ndarray, params: SegmentationParams | None = None) -> Segmentation:
-    """``segment`` coarse to fine (the frame's size a multiple of the background scale, and
-    ``crops_exact`` for it)."""
-    params = params or SegmentationParams()
-    sums, tops = tile_stats(img, params.background_scale)
-    small = background_small(img, params, sums)
-    return segment_boxes(img, small, candidate_boxes(tops, small, params), params)
-
-
-def tiled(shape: tuple[int, ...], params: SegmentationParams) -> bool:
-    """Whether ``segment`` goes coarse to fine on frames of this shape."""
-    h, w = shape[:2]
-    s = params.background_scale
-    return s > 1 and h % s == 0 and w % s == 0 and params.contrast > 0 and crops_exact(h, w, s)
+        bg = upsample(small, s, x0, y0, x1, y1)
+        box = contrast_weights(img[y0:y1, x0:x1], bg, params)
+        found.update(components(box, params, x0, y0, n << 16))  # labels unique
+    by_label = {b.label: wt for b, wt in found.items()}
+    return Segmentation(list(found), img, by_label, small, s)
 
 
 def segment(img: np.ndarray, params: SegmentationParams | None = None) -> Segmentation:
-    """Connected bright components with their moments, in the order the whole frame's
-    contours come in. Coarse to fine where the frame's size allows (``tiled``), else over
-    the whole frame: the same blobs either way."""
+    """Connected bright components of a grey frame, with their moments: coarse to fine
+    where the frame's size is a multiple of the background scale, else over the whole."""
     params = params or SegmentationParams()
-    return (
-        segment_tiled(img, params) if tiled(img.shape, params) else segment_whole_frame(img, params)
-    )
+    h, w = img.shape
+    s = params.background_scale
+    if h % s or w % s or not 1 < s <= 16:
+        return segment_whole(img, params)
+    return segment_tiled(img, params)
 
 
 # -- measures of one blob -----------------------------------------------------------------------
@@ -482,25 +322,52 @@ def segment(img: np.ndarray, params: SegmentationParams | None = None) -> Segmen
 
 def extent_along(seg: Segmentation, blob: Blob, direction: np.ndarray) -> float:
     """Width of a blob along an image direction (pixels), from its thresholded pixels."""
-    lo, hi = kernels.projection_range(seg.weights(blob), float(direction[0]), float(direction[1]))
-    return float(hi - lo + 1.0) if blob.area > 0 else 0.0
+    ys, xs = np.nonzero(seg.weights(blob))
+    if len(xs) == 0:
+        return 0.0
+    proj = xs * float(direction[0]) + ys * float(direction[1])
+    return float(proj.max() - proj.min() + 1.0)
 
 
-def axis_length(seg: Segmentation, blob: Blob, bin_px: float = 0.5, pad: int = PAD) -> float:
+def axis_length(seg: Segmentation, blob: Blob, bin_px: float = 1.0, pad: int = PAD) -> float:
     """Sub-pixel length of an oblong blob along its major axis: the distance between the
     half-height crossings of its contrast profile projected onto the axis.
 
     Moments of the thresholded blob overstate the length of a blurred stripe (the ramp at
     each end is cut by the threshold and over-weighted), by 2-4 % at our blur: enough to
     bias every scale that G_l sets. Half height is where a symmetric blur leaves an edge.
+
+    Bins of a whole pixel: on a stripe near the image axes the pixels project to about whole
+    numbers along it, so half-pixel bins alternate full and empty, the core's median halves
+    and the crossings move out (by up to 9 % of the length against the renderer's truth).
     """
     x, y, w, h = blob.bbox
     hh, ww = seg.shape
     x0, y0, x1, y1 = max(0, x - pad), max(0, y - pad), min(ww, x + w + pad), min(hh, y + h + pad)
-    d0, d1 = np.cos(blob.orientation), np.sin(blob.orientation)  # as Blob.direction
+    own = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    own[y - y0 : y - y0 + h, x - x0 : x - x0 + w] = seg.weights(blob)
+    # The blob and the pixels 2 px round it (the ramps the threshold cut), over the box.
+    grey = np.where(cv2.dilate(own, _NEAR), seg.above(x0, y0, x1, y1), 0)
     cu, cv = blob.centroid
-    above = seg.above(x0, y0, x1, y1)
-    own = seg.weights(blob)
-    return float(
-        kernels.axis_length(own, x - x0, y - y0, above, x0, y0, cu, cv, d0, d1, blob.length, bin_px)
+    along = np.add.outer(
+        (np.arange(y0, y1) - cv) * math.sin(blob.orientation),
+        (np.arange(x0, x1) - cu) * math.cos(blob.orientation),
     )
+    start = float(along.min()) - bin_px  # an empty bin before the profile, and one after
+    bins = ((along - start) / bin_px).astype(np.intp).ravel()
+    profile = np.bincount(bins, weights=grey.ravel(), minlength=int(bins.max()) + 2)
+    centres = start + (np.arange(len(profile)) + 0.5) * bin_px
+    core = np.sort(profile[np.abs(centres) < blob.length / 4])
+    m = len(core)
+    half = 0.25 * float(core[(m - 1) // 2] + core[m // 2]) if m else 0.0  # half the median
+    if half <= 0:
+        return blob.length  # no core to measure against
+    bright = np.nonzero(profile >= half)[0]
+    first, last = int(bright[0]), int(bright[-1])
+
+    def crossing(i_out: int, i_in: int) -> float:
+        a, b = profile[i_out], profile[i_in]
+        t = (half - a) / (b - a) if b != a else 0.5
+        return float(centres[i_out] + t * (centres[i_in] - centres[i_out]))
+
+    return crossing(last + 1, last) - crossing(first - 1, first)
