@@ -175,6 +175,9 @@ async def run_demo(
             )  # fmt: skip
             if on_cycle is not None:
                 on_cycle(cycle)
+            lost = [c.grasp_outcome for c in record.results[-2:]] == ["lost_target"] * 2
+            if lost:  # twice not found: the object is gone (knocked out of reach)
+                record.state = "stopped"
             if record.state == "stopped":
                 break
     except asyncio.CancelledError:
