@@ -347,8 +347,8 @@ def test_place_and_release_from_the_page(browser: Browser, daemon: Daemon) -> No
     page.click("#place-start")
     until(lambda: daemon.get("held")["held"] is None and
           daemon.get("state")["control"]["place"] is None, 40, "put down")  # fmt: skip
-    page.wait_for_selector("#held:not(.held)")
-    assert page.text_content("#held") == "Nothing held"
+    until(lambda: page.text_content("#held") == "Nothing held", 10, "the page says so")
+    assert not page.query_selector("#held.held")
     truth = daemon.get("sim/truth")["objects"][0]
     assert truth["state"] == "resting", truth
     page.wait_for_selector("#release:not([disabled])")
