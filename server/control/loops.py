@@ -36,6 +36,7 @@ from server.control.grasp import (
     cycling_at_best,
     excitation_step,
 )
+from server.control.place import Grip
 from server.control.search import between, steer
 from server.control.target import TargetTrack, match, other, pick
 from server.control.vergence import CameraVergence, scan_pattern
@@ -345,6 +346,8 @@ class GraspLoop:
         self.cancel_requested = False
         """Set when a cancel begins: a command dropped at its gate from then on is the
         cancel's doing, not a fault."""
+        self.grip: Grip | None = None
+        """Where the object sits in the jaws, once the lift's check saw it go up."""
 
     def _emit(self, event: GraspEvent) -> None:
         if self.listener is not None:
@@ -657,18 +660,19 @@ class GraspLoop:
         await self._move_to(plan.lift)
         after = await look(self.rig, time.monotonic(), self.features)
         # Held: a bright blob sits where the lift carried the object, in one image at least,
-        # and in neither is it still where it stood. (Held between the jaws it may merge with
-        # the stripes, or in one view with something bright behind it, which moves the
-        # blob's centroid; left behind, only the stripes are near that point, a stripe's
-        # half-spacing away, and the object's own blob is where it was.)
+        # and in neither is it still where it stood. Held low between the jaws it may merge
+        # with a stripe (a blob near the lifted gripper as large as a stripe and most of the
+        # object together), or in one view with something bright behind it, which moves the
+        # blob's centroid; left behind, only the stripes are near the lifted point, a
+        # stripe's half-spacing away, and the object's own blob is where it was.
         lift_img = jac @ (plan.lift - plan.grasp)
+        p_img = jac @ (plan.lift - xyz)  # P's image motion from the last look to the lift
         held, behind, unseen = [], [], []
         for k, s in enumerate(SIDES):
-            obj_before = feats[s].obj
-            if obj_before is None:
+            obj_before, g = feats[s].obj, feats[s].gripper
+            if obj_before is None or g is None:
                 continue
-            g = feats[s].gripper
-            radius = 0.3 * (g.g_w if g is not None else 40.0)
+            radius = 0.3 * g.g_w
             g_after = after[s].gripper
             stripes = {b.label for b in g_after.stripes} if g_after is not None else set()
             # As find_object has it: no stripe, nothing oblong (jaws closed on nothing merge
@@ -678,7 +682,11 @@ class GraspLoop:
                 b for b in after[s].blobs if b.label not in stripes and b.elongation < elongated
             ]
             lifted = obj_before.o + lift_img[2 * k : 2 * k + 2]
-            if _blob_near(others, lifted, radius, obj_before.area * 0.4, np.inf):
+            merged = max(b.area for b in g.stripes) + 0.4 * obj_before.area
+            p_lifted = g.p + p_img[2 * k : 2 * k + 2]
+            if _blob_near(others, lifted, radius, obj_before.area * 0.4, np.inf) or _blob_near(
+                after[s].blobs, p_lifted, g.g_w, merged, np.inf
+            ):
                 held.append(s)
             elif _blob_near(
                 others, obj_before.o, radius, obj_before.area * 0.4, obj_before.area * 2.5
@@ -689,3 +697,6 @@ class GraspLoop:
         if behind or (unseen and not held):
             sides = " and ".join(behind or unseen)
             raise GraspError(Outcome.FAILED, f"the object was not held after the lift ({sides})")
+        self.grip = Grip(
+            "", plan.grasp, xyz + displacement, size if size is not None else 2 * p.jaw_open_mm
+        )
