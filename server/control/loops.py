@@ -684,8 +684,11 @@ class GraspLoop:
             lifted = obj_before.o + lift_img[2 * k : 2 * k + 2]
             merged = max(b.area for b in g.stripes) + 0.4 * obj_before.area
             p_lifted = g.p + p_img[2 * k : 2 * k + 2]
+            # Merged with a stripe it is still rounder than a stripe; both stripes of jaws
+            # closed on nothing merge into one oblong blob there.
+            round_ = [b for b in after[s].blobs if b.elongation < elongated]
             if _blob_near(others, lifted, radius, obj_before.area * 0.4, np.inf) or _blob_near(
-                after[s].blobs, p_lifted, g.g_w, merged, np.inf
+                round_, p_lifted, g.g_w, merged, np.inf
             ):
                 held.append(s)
             elif _blob_near(
