@@ -59,7 +59,7 @@ def test_defaults_are_the_embedded_simulated_rig():
         1.0,
         30,
     )
-    assert c.grasp_method == "adaptive" and c.vergence_at_start
+    assert c.grasp_method == "lsq" and c.vergence_at_start
 
 
 def test_the_real_hardware_example_loads():

@@ -342,7 +342,7 @@ async def test_cancel_at_twenty_random_instants_leaves_the_arm_ready() -> None:
             # ... and the next grasp succeeds.
             await _put_back(sup, api)
             done = await _grasp(api, ctl)
-            assert done["outcome"] == "succeeded", done
+            assert done["outcome"] == "succeeded", (i, done.get("reason"), done.get("phase"))
             succeeded += 1
             await _put_back(sup, api)
         report("cancel at 20 random instants", arm_faulted=faulted, of=20,
@@ -468,7 +468,7 @@ async def test_a_place_cancelled_or_stopped_at_random_instants_leaves_the_rig_sa
         for i in range(6):
             await _put_back(sup, api)
             done = await _grasp(api, ctl)
-            assert done["outcome"] == "succeeded", done
+            assert done["outcome"] == "succeeded", (i, done.get("reason"), done.get("phase"))
             target = {"x_mm": 260.0, "y_mm": 45.0 if i % 2 else -45.0, "z_mm": 0.0}
             status, body = await api.post("place", target)
             assert status == 202, body

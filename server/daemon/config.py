@@ -109,8 +109,9 @@ class ControlConfig:
 
     vergence_at_start: bool = True
     """Keep both cameras fixating the object from the start."""
-    grasp_method: Literal["paper", "lsq", "adaptive"] = "adaptive"
-    """How the reach is computed: the paper's equations, least squares, or adaptive."""
+    grasp_method: Literal["paper", "lsq", "adaptive"] = "lsq"
+    """How the reach is computed: the paper's equations, least squares (the fewest
+    repetitions on a rig whose stripes are as told), or adaptive (learns what is off)."""
     k_x: float = 0.6
     k_y: float = 0.6
     k_z: float = 0.6
