@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from web_support import CHROMIUM, CHROMIUM_ARGS, CONFIG, ROOT, TOKEN, free_port
+from web_support import CHROMIUM, CHROMIUM_ARGS, CONFIG, ROOT, TOKEN, free_port, stop
 
 # docs/dashboard.png (shown in the README) is rewritten only on request, so that a test run
 # leaves the tree clean: GRASPD_SCREENSHOT=docs/dashboard.png make test
@@ -109,9 +109,14 @@ def ready(daemon: Daemon) -> bool:
 
 @pytest.fixture(scope="module")
 def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Daemon]:
-    tmp = tmp_path_factory.mktemp("web")
+    yield from serve(tmp_path_factory.mktemp("web"), CONFIG)
+
+
+def serve(tmp: Path, config_text: str) -> Iterator[Daemon]:
+    """``graspd serve`` on the simulated rig in ``tmp``, until the rig is ready; stopped
+    when the generator closes."""
     config = tmp / "sim.toml"
-    config.write_text(CONFIG)
+    config.write_text(config_text)
     log = tmp / "graspd.log"
     port = free_port()
     cmd = [sys.executable, "-m", "server", "serve", "--log-level", "warning", "--config",
@@ -124,12 +129,7 @@ def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Daemon]:
         until(lambda: ready(d), 60, "the rig ready", d)
         yield d
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop(proc)
 
 
 # -- the browser ------------------------------------------------------------------------------

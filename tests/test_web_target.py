@@ -3,16 +3,13 @@ left camera's view makes the grasp take that one, by the simulator's truth."""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import pytest
-from test_web_dashboard import CHROMIUM, CHROMIUM_ARGS, ROOT, TOKEN, Daemon, free_port, ready, until
+from test_web_dashboard import CHROMIUM, CHROMIUM_ARGS, TOKEN, Daemon, serve, until
 
 CONFIG = """\
 [rig]
@@ -30,27 +27,7 @@ pytestmark = [
 
 @pytest.fixture(scope="module")
 def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Daemon]:
-    tmp = tmp_path_factory.mktemp("web-target")
-    config = tmp / "sim.toml"
-    config.write_text(CONFIG)
-    log = tmp / "graspd.log"
-    port = free_port()
-    cmd = [sys.executable, "-m", "server", "serve", "--log-level", "warning", "--config",
-           str(config), "--port", str(port), "--token", TOKEN, "--viz-port", "0"]  # fmt: skip
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    with log.open("wb") as out:
-        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, cwd=tmp, env=env)
-    d = Daemon(proc, port, log)
-    try:
-        until(lambda: ready(d), 60, "the rig ready", d)
-        yield d
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    yield from serve(tmp_path_factory.mktemp("web-target"), CONFIG)
 
 
 def seen_at(truth: dict[str, Any], index: int, side: str) -> tuple[float, float]:

@@ -15,7 +15,7 @@ import urllib.request
 from pathlib import Path
 
 import pytest
-from web_support import CHROMIUM, CHROMIUM_ARGS, CONFIG, ROOT, TOKEN, free_port
+from web_support import CHROMIUM, CHROMIUM_ARGS, CONFIG, ROOT, TOKEN, free_port, stop
 
 pytestmark = [
     pytest.mark.slow,
@@ -81,9 +81,4 @@ def test_the_3d_tab_shows_viser_when_its_port_is_taken(tmp_path: Path) -> None:
                 finally:
                     browser.close()
         finally:
-            proc.terminate()
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+            stop(proc)

@@ -90,19 +90,11 @@ def _methods(text: str) -> list[str]:
 
 
 def main_experiment(args: argparse.Namespace) -> int:
+    from server.experiments.args import run_size_ok, scenario_arg
     from server.experiments.cluster import check_address
-    from server.experiments.scenario import MAX_PER_RANGE, MAX_SEED, Scenario, load_scenario
     from server.experiments.trial import DISTURBANCES
-    from server.tables import ConfigError
 
-    if not 1 <= args.trials_per_range <= MAX_PER_RANGE or args.workers < 1:
-        print(
-            f"graspd: --trials-per-range must be in 1..{MAX_PER_RANGE}, --workers at least 1",
-            file=sys.stderr,
-        )
-        return 2
-    if not 0 <= args.seed <= MAX_SEED:
-        print(f"graspd: --seed must be in 0..{MAX_SEED}", file=sys.stderr)
+    if not run_size_ok(args.trials_per_range, args.workers, args.seed):
         return 2
     if args.scheduler is not None:
         if args.workers != 1:
@@ -120,10 +112,8 @@ def main_experiment(args: argparse.Namespace) -> int:
     if args.resume and not args.json:
         print("graspd: --resume needs --json PATH (the sweep's partial JSON)", file=sys.stderr)
         return 2
-    try:
-        scenario = load_scenario(args.scenario) if args.scenario else Scenario()
-    except ConfigError as e:
-        print(f"graspd: {e}", file=sys.stderr)
+    scenario = scenario_arg(args.scenario)
+    if scenario is None:
         return 2
     methods = _methods(args.method)
     if args.baseline not in ALL:

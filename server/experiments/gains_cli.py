@@ -49,21 +49,15 @@ def _gain_list(text: str) -> list[float]:
 
 
 def main_gains(args: argparse.Namespace) -> int:
+    from server.experiments.args import run_size_ok
     from server.experiments.gains import Tuning, dumps, figures, make, table
     from server.experiments.runner import Job, iter_local
-    from server.experiments.scenario import MAX_PER_RANGE, MAX_SEED, Scenario, load_scenario
+    from server.experiments.scenario import Scenario, load_scenario
     from server.experiments.scenario import trials as draw
     from server.experiments.sweep import scenario_digest
     from server.tables import ConfigError
 
-    if not 1 <= args.trials_per_range <= MAX_PER_RANGE or args.workers < 1:
-        print(
-            f"graspd: --trials-per-range must be in 1..{MAX_PER_RANGE}, --workers at least 1",
-            file=sys.stderr,
-        )
-        return 2
-    if not 0 <= args.seed <= MAX_SEED:
-        print(f"graspd: --seed must be in 0..{MAX_SEED}", file=sys.stderr)
+    if not run_size_ok(args.trials_per_range, args.workers, args.seed):
         return 2
     try:
         gains = _gain_list(args.gains)

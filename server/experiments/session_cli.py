@@ -30,10 +30,10 @@ def add_session_parser(kinds: Any, parents: list[Any]) -> None:
 
 
 def main_session(args: argparse.Namespace) -> int:
+    from server.experiments.args import scenario_arg
     from server.experiments.gains_cli import resolve_gains
-    from server.experiments.scenario import Scenario, load_scenario, trials
+    from server.experiments.scenario import trials
     from server.experiments.session import run_session_job, summary
-    from server.tables import ConfigError
 
     if args.sessions_per_range < 1 or args.grasps < 1 or args.workers < 1:
         print("graspd: --sessions-per-range, --grasps and --workers must be >= 1", file=sys.stderr)
@@ -42,10 +42,8 @@ def main_session(args: argparse.Namespace) -> int:
     if not methods or any(m not in ("paper", "lsq", "adaptive", "broyden") for m in methods):
         print(f"graspd: unknown method(s) in {args.method!r}", file=sys.stderr)
         return 2
-    try:
-        scenario = load_scenario(args.scenario) if args.scenario else Scenario()
-    except ConfigError as e:
-        print(f"graspd: {e}", file=sys.stderr)
+    scenario = scenario_arg(args.scenario)
+    if scenario is None:
         return 2
     try:  # each method at its tuned gain (the project's gains file), or --gain on all
         gains = resolve_gains(methods, scenario, args.gains, args.gain)
