@@ -161,6 +161,8 @@ def _figures(late_ms: list[float]) -> dict[str, float]:
 
 async def _grasp_with_ticker(sup: Any, ctl: Any, ticker: Ticker, frames: FrameIntervals) -> Any:
     assert sup.rig is not None
+    # Let go of what the last grasp holds (a grasp with an object held is refused).
+    await sup.devices["arm"].set_jaw(32.0)
     sup.rig.place_object(300.0, 0.0, 40.0)
     await sup.devices["arm"].move_to(250.0, 0.0, 200.0)
     frames.reset()
