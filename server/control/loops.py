@@ -472,6 +472,21 @@ class GraspLoop:
                 return feats
         raise GraspError(Outcome.LOST_TARGET, "the gripper was not found in both images")
 
+    async def _lost(self, reason: str) -> GraspError:
+        """A view lost as a camera fails (frozen, black) is the camera's doing: give its
+        health check the time it takes to tell (``frozen_after`` frames and a poll) before
+        blaming the target; a fault meanwhile ends the grasp as faulted, naming it."""
+        cams = list(self.rig.cameras.values())
+        await asyncio.sleep(
+            max(c.config.frozen_after / c.config.fps + c.config.poll_interval_s for c in cams)
+            if not any(c.config.on_demand for c in cams)
+            else 0.0
+        )
+        for c in cams:
+            if c.fault is not None:
+                return GraspError(Outcome.FAULTED, f"{c.name}: {c.fault}")
+        return GraspError(Outcome.LOST_TARGET, reason)
+
     async def _watched_move(self, start: np.ndarray, end: np.ndarray) -> dict[str, ImageFeatures]:
         """Move from ``start`` to ``end`` looking at every frame on the way; a sighting on
         the way is gone back to (where the time says the arm was), then steered from."""
@@ -621,7 +636,7 @@ class GraspLoop:
                 self.estimator.cameras_moved()
                 feats = await look(self.rig, time.monotonic(), self.features)
             if any(feats[s].gripper is None for s in SIDES):
-                raise GraspError(Outcome.LOST_TARGET, "the gripper left the view")
+                raise await self._lost("the gripper left the view")
             self._seen(feats)
         raise GraspError(
             Outcome.TIMED_OUT, f"reference point not reached in {p.max_repetitions} repetitions"
