@@ -26,6 +26,16 @@ async def daemon():
         yield rig
 
 
+@pytest.fixture
+async def still_daemon():
+    """The daemon with the heads left where they start: no vergence before a grasp, so what
+    the cameras see at the start does not depend on how far vergence got (a race)."""
+    cfg = fast_config()
+    cfg.control = dataclasses.replace(cfg.control, vergence_at_start=False)
+    async with embedded_daemon(cfg) as rig:
+        yield rig
+
+
 @pytest.mark.parametrize("method", ["adaptive", "paper"])
 async def test_grasp_succeeds_and_the_object_is_held(daemon, method: str) -> None:
     sup, ctl = daemon
@@ -139,10 +149,11 @@ async def test_the_next_grasp_starts_its_search_where_the_gripper_was_last_seen(
     ("where", "missing"),
     [((250.0, -100.0), 2), ((330.0, -80.0), 1), ((280.0, 90.0), 2)],
 )
-async def test_an_object_outside_the_views_is_found_and_grasped(daemon, where, missing) -> None:
-    sup, ctl = daemon
+async def test_an_object_outside_the_views_is_found_and_grasped(
+    still_daemon, where, missing
+) -> None:
+    sup, ctl = still_daemon
     assert sup.rig is not None
-    ctl.vergence.enabled = False  # the heads stay where they looked
     sup.rig.place_object(*where, 40.0)
     feats = {side: extract(sup.rig.render(side)[0]) for side in ("left", "right")}
     # Outside both views at the start (or, the middle case, outside one).

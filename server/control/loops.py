@@ -14,7 +14,7 @@ import dataclasses
 import logging
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -41,6 +41,7 @@ from server.control.search import between, steer
 from server.control.target import TargetTrack, match, other, pick
 from server.control.vergence import CameraVergence, scan_pattern
 from server.devices.arm.base import ArmBase
+from server.devices.base import Device
 from server.devices.camera.base import CameraBase
 from server.devices.errors import DeviceError, LimitError, NotReady
 from server.devices.ptu.base import PanTiltBase
@@ -68,6 +69,8 @@ class RigHandles:
     cameras: dict[str, CameraBase]
     target: TargetTrack | None = None
     """The operator's chosen object, followed in every look (None: the default rule's)."""
+    others: Sequence[Device] = ()
+    """The rig's serial devices (the stand too), whose health a lost view waits for."""
 
 
 class GraspError(Exception):
@@ -473,18 +476,23 @@ class GraspLoop:
         raise GraspError(Outcome.LOST_TARGET, "the gripper was not found in both images")
 
     async def _lost(self, reason: str) -> GraspError:
-        """A view lost as a camera fails (frozen, black) is the camera's doing: give its
-        health check the time it takes to tell (``frozen_after`` frames and a poll) before
-        blaming the target; a fault meanwhile ends the grasp as faulted, naming it."""
+        """A view lost as a device fails is that device's doing: a camera frozen or black
+        (its health check takes ``frozen_after`` frames and a poll to tell), a unit gone
+        quiet (its reply timeout). Give them that time before blaming the target; a fault
+        meanwhile ends the grasp as faulted, naming it. Cameras rendered on demand (the
+        experiments' rig, no real time) have nothing to wait out."""
         cams = list(self.rig.cameras.values())
-        await asyncio.sleep(
-            max(c.config.frozen_after / c.config.fps + c.config.poll_interval_s for c in cams)
-            if not any(c.config.on_demand for c in cams)
-            else 0.0
-        )
-        for c in cams:
-            if c.fault is not None:
-                return GraspError(Outcome.FAULTED, f"{c.name}: {c.fault}")
+        if not any(c.config.on_demand for c in cams):
+            since = time.monotonic()
+            frozen = max(
+                c.config.frozen_after / c.config.fps + c.config.poll_interval_s for c in cams
+            )
+            await asyncio.gather(
+                asyncio.sleep(frozen), *(d.heard_from(since) for d in self.rig.others)
+            )
+        for d in [*cams, *self.rig.others]:
+            if d.fault is not None:
+                return GraspError(Outcome.FAULTED, f"{d.name}: {d.fault}")
         return GraspError(Outcome.LOST_TARGET, reason)
 
     async def _watched_move(self, start: np.ndarray, end: np.ndarray) -> dict[str, ImageFeatures]:

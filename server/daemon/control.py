@@ -146,7 +146,8 @@ class ControlService:
         ptus = {s: sup.device(names.ptu(s), PanTiltBase) for s in names.SIDES}
         cameras = {s: sup.device(names.camera(s), CameraBase) for s in names.SIDES}
         # The cameras beat the watchdog on each look.
-        return RigHandles(arm, ptus, self.watchdog.cameras(cameras), self.target)
+        others = [d for d in sup.devices.values() if not isinstance(d, CameraBase)]
+        return RigHandles(arm, ptus, self.watchdog.cameras(cameras), self.target, others)
 
     def _watched(self) -> str | None:
         """The loop that moves devices now, for the watchdog."""

@@ -20,6 +20,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import time
 from abc import ABC, abstractmethod
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
@@ -104,6 +105,8 @@ class Device(ABC):
         self.homing_gate = Gate(self, None, interlocked=False)
         """The gate of the homing under way (made by the device's task before ``_home``)."""
         self._motion_lock = asyncio.Lock()
+        self.polled_at = 0.0
+        """When (monotonic) the last poll that was answered began."""
 
     # -- what a driver implements ---------------------------------------------------------
 
@@ -167,6 +170,17 @@ class Device(ABC):
         }
 
     # -- faults -------------------------------------------------------------------------------
+
+    async def heard_from(self, since: float, timeout_s: float = 10.0) -> bool:
+        """Wait for a poll begun at or after ``since`` to be answered (True), or for a
+        fault (False): a device gone quiet is found out by its own reply timeout, so
+        whoever must tell a fault from something else waits here for the device's word."""
+        deadline = time.monotonic() + timeout_s
+        while self.fault is None and self.polled_at < since:
+            if time.monotonic() > deadline:
+                return False
+            await asyncio.sleep(0.01)
+        return self.fault is None
 
     def latch(self, message: str) -> None:
         """Latch a fault. Idempotent: the first message is kept until reset. Whatever was
@@ -309,7 +323,9 @@ class Device(ABC):
                     self.homed = True
                     self._lost_since_home = False
                     self._set_state(DeviceState.READY)
+                began = time.monotonic()
                 moving = await self._poll()
+                self.polled_at = began
                 if self.state in (DeviceState.READY, DeviceState.MOVING, DeviceState.HOMING):
                     self._set_state(DeviceState.MOVING if moving else DeviceState.READY)
                 await asyncio.sleep(self.poll_interval_s)
