@@ -137,3 +137,44 @@ def test_a_warm_start_keeps_what_was_learnt() -> None:
     move = np.array([8.0, 2.0, -3.0])
     learner.observe(j, 0.2, move, _truth(j, 0.2, a_true) @ move)
     assert abs(learner.a[0, 0] - 1 / 1.2) <= abs(learnt - 1 / 1.2) + 1e-9
+
+
+def test_a_correction_inside_the_deadband_is_not_used() -> None:
+    """The weak-perspective model misses a long move's perspective by a percent or two even
+    when it is right: fitting that in would move the reference point by D_x times as much,
+    so the estimate keeps the model's column until the moves take it clear of the band."""
+    rng = np.random.default_rng(8)
+    j = _j_model(rng)
+    near = np.diag([1.015, 1.0, 1.0])  # the size of the perspective's miss along the axis
+    learner = ModelLearner()
+    for move in _moves(rng, 12):
+        learner.observe(j, 0.0, move, _truth(j, 0.0, near) @ move)
+    assert abs(learner.a[0, 0] - 1.015) < 0.01  # learnt...
+    np.testing.assert_array_equal(learner.used, np.eye(3))  # ...and not used
+    sep = _truth(j, 0.0, near) @ np.array([40.0, 0.0, 0.0])
+    model = np.linalg.lstsq(j, sep, rcond=None)[0]
+    np.testing.assert_allclose(learner.displacement(j, 0.0, sep), model)
+    # A stripe length error is clear of it: used in full, no shrinking toward the model.
+    learner = ModelLearner()
+    wrong = np.diag([1 / 1.2, 1.0, 1.0])
+    for move in _moves(rng, 12):
+        learner.observe(j, 0.0, move, _truth(j, 0.0, wrong) @ move)
+    assert abs(learner.a[0, 0] - 1 / 1.2) < 0.01
+    np.testing.assert_array_equal(learner.used[:, 0], learner.a[:, 0])
+
+
+def test_what_a_change_taught_falsely_is_dropped_when_the_model_explains_better() -> None:
+    """A move straddling a change of the rig (the stand moved mid-grasp: the next look's
+    J_model is measured afresh and right again) teaches a false correction; the next move,
+    which the model explains better than what was learnt, drops it."""
+    rng = np.random.default_rng(9)
+    j = _j_model(rng)
+    learner = ModelLearner()
+    straddle = np.array([[1.25, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    for move in _moves(rng, 3):
+        assert learner.observe(j, 0.0, move, _truth(j, 0.0, straddle) @ move)
+    assert learner.used[0, 0] > 1.1  # most of the way to the false 1.25
+    move = np.array([12.0, 0.0, -6.0])
+    assert learner.observe(j, 0.0, move, _truth(j, 0.0, np.eye(3)) @ move)
+    assert learner.resets == 1
+    np.testing.assert_allclose(learner.used, np.eye(3), atol=1e-9)

@@ -68,7 +68,17 @@ class ModelLearner:
     under it, a frame was mis-segmented. A model off by more than this (stripes a third
     longer than told) is never corrected: the estimate stays the model's."""
     reset_after_outliers: int = 3
+    deadband: float = 0.04
+    """A column of A that the moves put closer than this (its norm's difference) to the
+    prior's is the prior's: the weak-perspective model misses a long move's perspective
+    by a percent or two even when it is right, and fitting that in moves the axis scale,
+    hence the reference point, by up to D_x times as much. Outside it, what was learnt is
+    used in full (a shrunk correction would be biased by the band)."""
     """This many outliers in a row: the rig changed; start again from the model."""
+    stale_margin: float = 0.05
+    """A move that what was learnt misses by this fraction of its motion more than the prior
+    does: what was learnt is stale (the stand moved mid-grasp and a move straddling the
+    change was taken in); it is dropped, and the prior (the model or the warm start) goes on."""
     a: np.ndarray = field(default_factory=lambda: np.eye(3))
     """The learnt correction, gripper frame."""
     accepted: int = 0
@@ -85,10 +95,17 @@ class ModelLearner:
 
     # -- the model ----------------------------------------------------------------------
 
+    @property
+    def used(self) -> np.ndarray:
+        """The correction the estimate uses: A, column by column where the moves have taken
+        it out of the ``deadband`` around the prior, else the prior's column."""
+        off = np.linalg.norm(self.a - self._prior_mean, axis=0) >= self.deadband
+        return np.where(off[None, :], self.a, self._prior_mean)
+
     def jacobian(self, j_model: np.ndarray, yaw: float) -> np.ndarray:
-        """J_model corrected: J_model · R · A · Rᵀ (4 x 3, pixels per mm)."""
+        """J_model corrected: J_model · R · A · Rᵀ (4 x 3, pixels per mm), with A as used."""
         r = heading(yaw)
-        return np.asarray(j_model @ r @ self.a @ r.T)
+        return np.asarray(j_model @ r @ self.used @ r.T)
 
     def displacement(self, j_model: np.ndarray, yaw: float, separation: np.ndarray) -> np.ndarray:
         """Δ (P → O, robot frame, mm) that best explains both images' separations O − P."""
@@ -132,6 +149,16 @@ class ModelLearner:
                 self.resets += 1
             return False
         self._outliers_in_a_row = 0
+        # Stale: what was learnt explains this move worse than the prior does (the rig
+        # changed, and an earlier move straddling the change taught something false).
+        prior_miss = float(np.linalg.norm(dsep_px - rows @ self._prior_mean.reshape(-1)))
+        used_miss = float(np.linalg.norm(dsep_px - rows @ self.used.reshape(-1)))
+        if self.accepted and used_miss > prior_miss + self.stale_margin * scale:
+            self.a = self._prior_mean.copy()
+            self._info = np.zeros((9, 9))
+            self._rhs = np.zeros(9)
+            self.accepted = 0
+            self.resets += 1
         self._info = self.forgetting * self._info + rows.T @ rows
         self._rhs = self.forgetting * self._rhs + rows.T @ dsep_px
         self._solve()
