@@ -71,3 +71,15 @@ class ArmBase(Device):
         why not: for plans of several moves, checked before the first is sent. An arm that
         cannot tell says yes; its moves are still checked as they go."""
         return True, "ok"
+
+    def _result(
+        self,
+        requested: dict[str, float],
+        sent: dict[str, float],
+        interrupted: bool,
+        clipped: list[str] | None = None,
+    ) -> CommandResult:
+        """What a command did: asked, sent after clipping, and where the arm then was."""
+        return CommandResult(
+            requested, sent, clipped or [], interrupted=interrupted, reached=self.position()
+        )

@@ -228,17 +228,6 @@ class MovemasterArm(ArmBase):
             interrupted = await self._exchange(b"GC", gate, jaw=0.0)
         return self._result({"jaw_mm": 0.0}, {"jaw_mm": 0.0}, interrupted)
 
-    def _result(
-        self,
-        requested: dict[str, float],
-        sent: dict[str, float],
-        interrupted: bool,
-        clipped: list[str] | None = None,
-    ) -> CommandResult:
-        return CommandResult(
-            requested, sent, clipped or [], interrupted=interrupted, reached=self.position()
-        )
-
     def reachable(self, x: float, y: float, z: float) -> tuple[bool, str]:
         target = {"x_mm": x, "y_mm": y, "z_mm": z, "pitch_deg": 0.0, "roll_deg": 0.0}
         try:

@@ -186,17 +186,6 @@ class So101Arm(ArmBase):
     async def close_jaw(self) -> CommandResult:
         return await self.set_jaw(0.0)
 
-    def _result(
-        self,
-        requested: dict[str, float],
-        sent: dict[str, float],
-        interrupted: bool,
-        clipped: list[str] | None = None,
-    ) -> CommandResult:
-        return CommandResult(
-            requested, sent, clipped or [], interrupted=interrupted, reached=self.position()
-        )
-
     # -- checks before anything is sent -------------------------------------------------------
 
     def _arm_goals(self, target: dict[str, float]) -> dict[int, int]:
