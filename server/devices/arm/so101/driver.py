@@ -28,59 +28,27 @@ from server.devices.arm.so101.search import search_poses
 from server.devices.base import CommandResult, Gate
 from server.devices.errors import DeviceError, LimitError, NotReady
 from server.devices.events import EventBus
-from server.devices.feetech import shared
-from server.devices.feetech.bus import FeetechBus
-from server.devices.feetech.group import ServoGroup
+from server.devices.feetech.device import ServoGroupDevice
 
 _POSE_KEYS = ("x_mm", "y_mm", "z_mm", "pitch_deg", "roll_deg")
 _MIN_SPEED = 50  # steps/s: a joint that hardly moves still gets there
 
 
-class So101Arm(ArmBase):
+class So101Arm(ServoGroupDevice, ArmBase):
+    config: So101Config
+
     def __init__(self, name: str, config: So101Config, bus: EventBus | None = None) -> None:
         super().__init__(name, bus, config.poll_interval_s)
         self.config = config
         self.encoders = kin.Encoders(config.zero_raw, config.direction)
-        self.group = ServoGroup(name, config.ids)
-        self.servo_bus: FeetechBus | None = None
+        self._init_servos(config.ids)
         self._limits: dict[int, tuple[int, int]] = {}
-        self._raw: dict[int, int] | None = None
         self._jaw_opening: float | None = None
-        self._halts = 0
 
     # -- Device ------------------------------------------------------------------------------
 
-    def _bus(self) -> FeetechBus:
-        if self.servo_bus is None or not self.servo_bus.connected:
-            raise NotReady(f"{self.name}: the bus is not open")
-        return self.servo_bus
-
-    async def _connect(self) -> None:
-        self.servo_bus = await shared.attach(self.name, self.config.bus())
-        self._limits = await self.group.check(self.servo_bus)
-        self._raw = await self.group.present(self.servo_bus)
-
-    async def _disconnect(self) -> None:
-        bus, self.servo_bus = self.servo_bus, None
-        if bus is not None:
-            await shared.detach(self.name, bus)
-
-    async def _home(self) -> None:
-        self._raw = await self.group.hold(
-            self._bus(), self.config.acceleration, self.homing_gate.check
-        )
-
-    async def _poll(self) -> bool:
-        bus = self._bus()
-        self._raw = await self.group.present(bus)
-        return await self.group.moving(bus)
-
-    async def _halt(self) -> None:
-        self._halts += 1
-        await self.group.halt(self._bus())
-
-    async def _recover(self) -> None:
-        self._raw = await self.group.present(self._bus())
+    def _learn_limits(self, servo: dict[int, tuple[int, int]]) -> None:
+        self._limits = servo
 
     def position(self) -> dict[str, Any]:
         return {**self.pose(), "jaw_mm": self.jaw_mm, "opening_mm": self._opening()}

@@ -15,9 +15,7 @@ from typing import Any
 from server.devices.base import CommandResult, Gate
 from server.devices.errors import LimitError, NotReady
 from server.devices.events import EventBus
-from server.devices.feetech import shared
-from server.devices.feetech.bus import FeetechBus
-from server.devices.feetech.group import ServoGroup
+from server.devices.feetech.device import ServoGroupDevice
 from server.devices.ptu.base import PanTiltBase
 from server.devices.ptu.sts.config import StsPanTiltConfig
 
@@ -25,20 +23,14 @@ AXES = ("pan", "tilt")
 STEP_RAD = 2 * math.pi / 4096
 
 
-class StsPanTilt(PanTiltBase):
+class StsPanTilt(ServoGroupDevice, PanTiltBase):
+    config: StsPanTiltConfig
+
     def __init__(self, name: str, config: StsPanTiltConfig, bus: EventBus | None = None) -> None:
         super().__init__(name, bus, config.poll_interval_s)
         self.config = config
-        self.group = ServoGroup(name, config.ids)
-        self.servo_bus: FeetechBus | None = None
+        self._init_servos(config.ids)
         self._limits: dict[str, tuple[int, int]] = {}
-        self._raw: dict[int, int] | None = None
-        self._halts = 0
-
-    def _bus(self) -> FeetechBus:
-        if self.servo_bus is None or not self.servo_bus.connected:
-            raise NotReady(f"{self.name}: the bus is not open")
-        return self.servo_bus
 
     # -- counts <-> angles --------------------------------------------------------------------
 
@@ -66,33 +58,6 @@ class StsPanTilt(PanTiltBase):
             self._limits[axis] = (lo, hi)
 
     # -- Device -------------------------------------------------------------------------------
-
-    async def _connect(self) -> None:
-        self.servo_bus = await shared.attach(self.name, self.config.bus())
-        self._learn_limits(await self.group.check(self.servo_bus))
-        self._raw = await self.group.present(self.servo_bus)
-
-    async def _disconnect(self) -> None:
-        bus, self.servo_bus = self.servo_bus, None
-        if bus is not None:
-            await shared.detach(self.name, bus)
-
-    async def _home(self) -> None:
-        self._raw = await self.group.hold(
-            self._bus(), self.config.acceleration, self.homing_gate.check
-        )
-
-    async def _poll(self) -> bool:
-        bus = self._bus()
-        self._raw = await self.group.present(bus)
-        return await self.group.moving(bus)
-
-    async def _halt(self) -> None:
-        self._halts += 1
-        await self.group.halt(self._bus())
-
-    async def _recover(self) -> None:
-        self._raw = await self.group.present(self._bus())
 
     def position(self) -> dict[str, Any]:
         pan, tilt = self.angles()
