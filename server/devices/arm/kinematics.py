@@ -136,6 +136,20 @@ def fk(geom: ArmGeometry, joints: np.ndarray | tuple[float, ...]) -> np.ndarray:
     return np.array([r * math.cos(q1), r * math.sin(q1), z, pitch, q5])
 
 
+def two_link(rw: float, zw: float, l1: float, l2: float) -> tuple[float, float] | str:
+    """The planar shoulder-elbow solve, elbow up: shoulder and elbow angles that put the
+    wrist at ``(rw, zw)`` from the shoulder (radial, up), or why there are none."""
+    d2 = rw * rw + zw * zw
+    c3 = (d2 - l1 * l1 - l2 * l2) / (2 * l1 * l2)
+    if c3 > 1 + _EPS:
+        return f"beyond reach: wrist {math.sqrt(d2):.1f} mm from the shoulder > {l1 + l2:.0f}"
+    if c3 < -1 - _EPS:
+        return f"too close: wrist {math.sqrt(d2):.1f} mm from the shoulder"
+    q3 = -math.acos(min(1.0, max(-1.0, c3)))
+    q2 = math.atan2(zw, rw) - math.atan2(l2 * math.sin(q3), l1 + l2 * math.cos(q3))
+    return q2, q3
+
+
 def _solve(
     geom: ArmGeometry, x: float, y: float, z: float, pitch: float, roll: float
 ) -> tuple[np.ndarray | None, str]:
@@ -149,15 +163,10 @@ def _solve(
     q1 = math.atan2(y, x)
     rw = r - geom.wrist_to_p_mm * math.cos(pitch)
     zw = z - geom.shoulder_height_mm - geom.wrist_to_p_mm * math.sin(pitch)
-    l1, l2 = geom.upper_arm_mm, geom.forearm_mm
-    d2 = rw * rw + zw * zw
-    c3 = (d2 - l1 * l1 - l2 * l2) / (2 * l1 * l2)
-    if c3 > 1 + _EPS:
-        return None, f"beyond reach: wrist {math.sqrt(d2):.1f} mm from the shoulder > {l1 + l2:.0f}"
-    if c3 < -1 - _EPS:
-        return None, f"too close: wrist {math.sqrt(d2):.1f} mm from the shoulder"
-    q3 = -math.acos(min(1.0, max(-1.0, c3)))
-    q2 = math.atan2(zw, rw) - math.atan2(l2 * math.sin(q3), l1 + l2 * math.cos(q3))
+    elbow = two_link(rw, zw, geom.upper_arm_mm, geom.forearm_mm)
+    if isinstance(elbow, str):
+        return None, elbow
+    q2, q3 = elbow
     q4 = pitch - q2 - q3
     joints = np.array([q1, q2, q3, q4, roll])
     lower, upper = geom.limits_rad()

@@ -46,6 +46,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from server.devices.arm.kinematics import two_link
+
 _EPS = 1e-9
 STEPS_PER_REV = 4096
 """The STS3215's magnetic encoder: 4096 counts a turn (0.088° a count)."""
@@ -159,15 +161,10 @@ def solve(
     q1 = math.atan2(y, x)
     rw = r - geom.shoulder_forward_mm - geom.wrist_to_p_mm * math.cos(pitch)
     zw = z - geom.shoulder_height_mm - geom.wrist_to_p_mm * math.sin(pitch)
-    l1, l2 = geom.upper_arm_mm, geom.forearm_mm
-    d2 = rw * rw + zw * zw
-    c3 = (d2 - l1 * l1 - l2 * l2) / (2 * l1 * l2)
-    if c3 > 1 + _EPS:
-        return None, f"beyond reach: wrist {math.sqrt(d2):.1f} mm from the shoulder > {l1 + l2:.0f}"
-    if c3 < -1 - _EPS:
-        return None, f"too close: wrist {math.sqrt(d2):.1f} mm from the shoulder"
-    q3 = -math.acos(min(1.0, max(-1.0, c3)))
-    q2 = math.atan2(zw, rw) - math.atan2(l2 * math.sin(q3), l1 + l2 * math.cos(q3))
+    elbow = two_link(rw, zw, geom.upper_arm_mm, geom.forearm_mm)
+    if isinstance(elbow, str):
+        return None, elbow
+    q2, q3 = elbow
     q4 = pitch - q2 - q3
     joints = np.array([q1, q2, q3, q4, roll])
     ok, why = within_limits(joints)
