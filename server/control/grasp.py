@@ -11,6 +11,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from server.pipeline.features import ImageFeatures
 from server.pipeline.paper import control_step
 
 
@@ -62,6 +63,10 @@ class GraspParams:
     revisit_mm: float = 0.5
     """An approach pose this close to an earlier one counts as the same: the loop is cycling
     (the arm, up to ~3.5 mm a count, cannot land nearer), and grasps from the best of them."""
+    object_still_px: float = 2.0
+    """O may move this far in the images over a move of the arm alone (the segmentation's
+    jitter, the jaws' shadow at the blob's edge); further, and the cameras or the object
+    moved under the move: a learning estimate does not learn from it (``scene_moved``)."""
     grasp_margin_mm: float = 8.0
     """Opening beyond the object's estimated size before closing."""
     lift_mm: float = 50.0
@@ -133,6 +138,21 @@ def cycling_at_best(
     if not back:
         return False
     return error_mm <= min(e for _, e in visits[back[0] :]) + revisit_mm
+
+
+def object_shift_px(
+    before: dict[str, ImageFeatures], after: dict[str, ImageFeatures]
+) -> float | None:
+    """How far O moved in the images (the larger of the two cameras', px) between two looks
+    with the heads still between them; None where O was not seen in both looks of a camera.
+    Only the arm moved, so O should not have: more than the segmentation's jitter means the
+    cameras or the object moved under the move."""
+    shifts = [
+        float(np.linalg.norm(a.obj.o - b.obj.o))
+        for b, a in ((before[s], after[s]) for s in before if s in after)
+        if a.obj is not None and b.obj is not None
+    ]
+    return max(shifts) if shifts else None
 
 
 def excitation_step(

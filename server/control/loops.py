@@ -35,6 +35,7 @@ from server.control.grasp import (
     ballistic_plan,
     cycling_at_best,
     excitation_step,
+    object_shift_px,
 )
 from server.control.place import Grip
 from server.control.search import between, steer
@@ -638,7 +639,13 @@ class GraspLoop:
                 return
             await self._move_by(command)
             t_stop = time.monotonic()
-            feats = await look(self.rig, t_stop, self.features)
+            before, feats = feats, await look(self.rig, t_stop, self.features)
+            # The heads stood still over the move: O moving in the images means the cameras
+            # or the object moved under it, and the move's image motion is not the arm's.
+            shift = object_shift_px(before, feats)
+            if shift is not None and shift > p.object_still_px:
+                log.debug("grasp=%s event=scene_moved shift_px=%.1f", record.id, shift)
+                self.estimator.scene_moved()
             # The outer verging loop: re-centre if the object drifted (paper, section 6).
             if await self.vergence.step_once(feats):
                 self.estimator.cameras_moved()

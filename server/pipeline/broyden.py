@@ -33,6 +33,10 @@ class BroydenEstimator:
     def cameras_moved(self) -> None:
         self._last_points = None
 
+    def scene_moved(self) -> None:
+        """As for the adaptive estimate: no secant update across a move the scene moved in."""
+        self._last_points = None
+
     def estimate(self, obs: StereoObservation, arm_xyz: np.ndarray) -> Estimate:
         if not obs.complete():
             raise ValueError("the gripper and the object must be seen in both images")

@@ -114,6 +114,8 @@ class Estimator(Protocol):
 
     def cameras_moved(self) -> None: ...
 
+    def scene_moved(self) -> None: ...
+
 
 class DisplacementEstimator:
     """Holds the adaptive state between repetitions; stateless for paper and lsq.
@@ -193,3 +195,9 @@ class DisplacementEstimator:
         """The heads moved (vergence): P − O is measured against the object, so the pairing
         holds (the heads' small turn changes J_model little, and both looks' J_model are
         averaged)."""
+
+    def scene_moved(self) -> None:
+        """O moved in the images over the last move while the heads stood still: the
+        cameras or the object moved under it, so the move's image motion is not the arm's
+        and teaches nothing (no pairing across it)."""
+        self._last = None

@@ -52,6 +52,9 @@ class OracleEstimator:
     def cameras_moved(self) -> None:
         pass
 
+    def scene_moved(self) -> None:
+        pass
+
     def estimate(self, obs: StereoObservation, arm_xyz: np.ndarray) -> Estimate:
         if not obs.complete():
             raise ValueError("the gripper and the object must be seen in both images")
