@@ -135,6 +135,25 @@ def test_over_the_object_the_approach_descends_only_to_where_the_jaws_clear_it()
     assert beside[2] == pytest.approx(0.9 * 2.0)
 
 
+def test_a_jaw_that_would_sweep_down_through_the_object_beside_p_keeps_clear() -> None:
+    """O 18 mm ahead of P and 29 mm to its side, 35 mm below: outside a disc round P, but
+    under a jaw (which reaches 20 mm to the side), and the move toward the reference point
+    sweeps that jaw down through it (a toppled cylinder in Table 1's trial 87 at 23-27°, by
+    the physics). The footprint along the move keeps the descent above it; an object as far
+    to the side but further ahead than the jaws reach all along the move is no reason to
+    hold back."""
+    p = GraspParams(gains=(1.0, 1.0, 1.0))
+    arm = np.array([225.6, -17.4, 108.4])
+    u = np.array([arm[0], arm[1]]) / np.hypot(arm[0], arm[1])
+    side = np.array([u[1], -u[0]])  # to the gripper's right
+    o = 18.0 * u + 29.0 * side
+    cmd = approach_step(np.array([o[0], o[1], -35.0]), arm, p).command
+    assert cmd[2] >= -35.0 + 18.0 + 10.0 - 1e-9
+    far = 75.0 * u + 29.0 * side  # the move ends at D_x = 40 before it: never under a jaw
+    free = approach_step(np.array([far[0], far[1], -35.0]), arm, p).command
+    assert free[2] == pytest.approx(-35.0)
+
+
 def test_adaptive_learns_stripes_longer_than_told() -> None:
     """Stripes 20 % longer than G_l says: lsq's Δ is 20 % short along the gripper's axis, at
     the reference point D_x · 0.2 = 8 mm; adaptive, given the one move along the axis it asks

@@ -46,10 +46,13 @@ class GraspParams:
     """G_w during the approach (the paper's maximum opening)."""
     jaw_depth_mm: float = 18.0
     """How far the jaws reach below P (a fact of the gripper, like G_l)."""
-    keep_clear_mm: float = 35.0
-    """Horizontal distance from O within which the approach does not bring the jaws' bottom
-    below O + ``top_clearance_mm``: half a jaw (17 mm) and half a wide object (12 mm) with a
-    margin, and short of D_x, so the reference point itself lies outside."""
+    keep_clear_mm: float = 16.0
+    """Margin round the jaws' footprint (G_l along the axis, the opening and a 4 mm plate
+    each side across it, centred on P) within which O keeps the approach from bringing the
+    jaws' bottom below O + ``top_clearance_mm``: half a wide object (12 mm) and 4 mm. Along
+    the axis that is 32 mm from P, short of D_x, so the reference point itself lies outside;
+    across it 36 mm, as a jaw reaches 20 mm to the side (a disc round P missed a jaw that
+    swept down through an object 29 mm to the side of P)."""
     top_clearance_mm: float = 10.0
     """O is the object's image centroid; its top is up to ~5 mm above it (a 10 mm cylinder)."""
     clearance_mm: float = 30.0
@@ -114,16 +117,33 @@ def approach_step(displacement: np.ndarray, arm_xyz: np.ndarray, params: GraspPa
     n = float(np.linalg.norm(cmd))
     if n > params.max_step_mm:
         cmd = cmd * (params.max_step_mm / n)
-    # Over the object (its point within keep_clear_mm horizontally, at the start or the end
-    # of the move), descend no lower than where the jaws' bottom clears it: a gripper that
-    # starts above the object would otherwise land a jaw on its top on the way down.
-    ends = (displacement[:2], displacement[:2] - cmd[:2])
-    if min(float(np.linalg.norm(e)) for e in ends) < params.keep_clear_mm:
+    # With O under the jaws' footprint anywhere along the move, descend no lower than where
+    # the jaws' bottom clears it: a gripper that starts above the object would otherwise
+    # land a jaw on its top, or sweep one through it, on the way down.
+    if over_the_object(displacement, arm_xyz, cmd, params):
         floor = float(displacement[2]) + params.jaw_depth_mm + params.top_clearance_mm
         cmd[2] = max(float(cmd[2]), min(0.0, floor))
     # Never ask for P below the table clearance: a wrong estimate stops at the floor.
     cmd[2] = max(float(cmd[2]), params.z_min_mm - float(arm_xyz[2]))
     return Step(error, cmd, reached)
+
+
+def over_the_object(
+    displacement: np.ndarray, arm_xyz: np.ndarray, cmd: np.ndarray, params: GraspParams, n: int = 9
+) -> bool:
+    """Whether O (``displacement`` from P) comes within ``keep_clear_mm`` of the jaws'
+    footprint anywhere on the straight move ``cmd`` from ``arm_xyz`` (sampled at ``n``
+    points; the gripper points radially, so the footprint turns with the heading)."""
+    along_max = params.stripe_length_mm / 2 + params.keep_clear_mm
+    across_max = params.jaw_open_mm / 2 + 4.0 + params.keep_clear_mm
+    for t in np.linspace(0.0, 1.0, n):
+        p = arm_xyz[:2] + t * cmd[:2]
+        o = displacement[:2] - t * cmd[:2]  # O from P there
+        u = radial(p)[:2]
+        along, across = float(o @ u), float(o[1] * u[0] - o[0] * u[1])
+        if abs(along) < along_max and abs(across) < across_max:
+            return True
+    return False
 
 
 def cycling_at_best(
