@@ -120,6 +120,23 @@ async def test_a_faulting_device_halts_every_other(supervised):
     assert snap["fault"] is None and snap["last_fault"]["message"].startswith("no reply")
 
 
+async def test_heard_from_waits_for_a_fresh_answer_or_the_fault(supervised):
+    """``heard_from(since)``: True once a poll begun at or after ``since`` was answered; a
+    device gone quiet gives False as its fault latches, not after the whole wait."""
+    _, devices = supervised
+    since = time.monotonic()
+    assert await devices["arm"].heard_from(since, timeout_s=2.0)
+    assert devices["arm"].polled_at >= since
+    devices["stand"].fail_poll = "no reply to b'@0P' within 2.0 s"
+    t0 = time.monotonic()
+    assert not await devices["stand"].heard_from(time.monotonic(), timeout_s=5.0)
+    assert time.monotonic() - t0 < 2.0 and devices["stand"].fault is not None
+    # No answer within the wait (none can be begun a minute from now): only as long as asked.
+    t0 = time.monotonic()
+    assert not await devices["arm"].heard_from(time.monotonic() + 60, timeout_s=0.2)
+    assert 0.2 <= time.monotonic() - t0 < 1.0 and devices["arm"].fault is None
+
+
 async def test_emergency_stop_halts_all_at_once_and_latches_until_reset():
     sup, devices = rig(halt_s=0.3)
     await sup.start()
