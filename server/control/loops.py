@@ -38,8 +38,24 @@ from server.control.grasp import (
 )
 from server.control.place import Grip
 from server.control.search import between, steer
-from server.control.target import TargetTrack, match, other, pick
-from server.control.vergence import CameraVergence, scan_pattern
+from server.control.target import (
+    TargetTrack,
+    alike,
+    compact,
+    correspond,
+    match,
+    other,
+    pick,
+)
+from server.control.vergence import (
+    CameraVergence,
+    Sighting,
+    pose_ring,
+    scan_done,
+    scan_pattern,
+    sightings,
+    smallest,
+)
 from server.devices.arm.base import ArmBase
 from server.devices.base import Device
 from server.devices.camera.base import CameraBase
@@ -53,7 +69,7 @@ from server.pipeline.estimator import (
     Estimator,
     StereoObservation,
 )
-from server.pipeline.features import FeatureParams, ImageFeatures, extract
+from server.pipeline.features import FeatureParams, ImageFeatures, ObjectFeatures, extract
 from server.pipeline.learner import ModelLearner
 
 log = logging.getLogger("graspd.control")
@@ -116,6 +132,9 @@ class VergenceLoop:
 
     def release(self) -> None:
         self._held = max(0, self._held - 1)
+        track = self.rig.target
+        if self._held == 0 and track is not None and track.auto:
+            track.clear()  # the grasp's own choice ends with it
 
     async def step_once(self, feats: dict[str, ImageFeatures] | None = None) -> bool:
         """One look-and-correct of both heads; returns True if a head moved."""
@@ -197,41 +216,180 @@ class VergenceLoop:
             feats = await look(self.rig, time.monotonic(), self.params)
         return feats
 
+    def _geometry(self) -> tuple[tuple[tuple[float, float], ...], tuple[tuple[float, float], ...]]:
+        """(centres, gains) of the left and right heads, for the stereo checks."""
+        c = [self.controllers[s] for s in SIDES]
+        return (
+            (c[0].centre, c[1].centre),
+            tuple((x.pan.gain_px_per_rad, x.tilt.gain_px_per_rad) for x in c),
+        )
+
+    def agreed(self, feats: dict[str, ImageFeatures]) -> bool:
+        """Whether the grasp may start on the object both images show without a scan: only
+        the operator's choice (matched when chosen) is. Else two heads that agree may both
+        fixate the one distractor in view, the object out of it: the scan looks round."""
+        if any(feats[s].obj is None for s in SIDES):
+            return False
+        track = self.rig.target
+        return track is not None and track.active and not track.auto
+
+    def keep(self, feats: dict[str, ImageFeatures]) -> None:
+        """Follow the object both images show from now on (not the smallest blob of each
+        later frame, which a gripper hiding the object makes a distractor), until the grasp
+        ends; the operator's choice stays as it is."""
+        track = self.rig.target
+        if track is None or (track.active and not track.auto):
+            return
+        objs = {s: feats[s].obj for s in SIDES}
+        track.choose({s: o.o for s, o in objs.items() if o is not None}, auto=True)
+
     async def acquire(
         self, feats: dict[str, ImageFeatures], rings: int = 5, overlap: float = 0.6
     ) -> tuple[dict[str, ImageFeatures], int]:
-        """Scan the heads that do not see the object until each does (square rings around
-        where it looks now, a view's ``overlap`` apart, within the unit's limits), then
-        verge on it. Returns the features and how many head poses were looked at; raises
-        GraspError (lost target) if a head's scan ends without the object."""
+        """Find the object and verge both heads on it. The operator's chosen object: each
+        head that does not see it scans (square rings around where it looks, a view's
+        ``overlap`` apart, within the unit's limits) until it does. Else both heads scan
+        past the first candidate (``scan_done``), take the smallest thing each saw, verge on
+        it, and check that both fixate one object (``agreed``), mending it by the layout if
+        not. Returns the features and how many head poses were looked at; raises GraspError
+        (lost target) if a head's scan ends without the object."""
         async with self._lock:
-            plans: dict[str, list[tuple[float, float]]] = {}
-            for side in SIDES:
-                if feats[side].obj is not None:
-                    continue
-                ptu = self.rig.ptus[side]
-                fov = self.controllers[side].field_of_view_rad()
-                step = (overlap * fov[0], overlap * fov[1])
-                plans[side] = scan_pattern(ptu.angles(), step, ptu.limits_rad(), rings)
-                self._pending.pop(side, None)  # a scan move teaches no gain
-            poses = 0
-            while any(feats[s].obj is None for s in plans):
-                moves = {s: plan.pop(0) for s, plan in plans.items()
-                         if feats[s].obj is None and plan}  # fmt: skip
-                if not moves:
-                    missing = [s for s in plans if feats[s].obj is None]
-                    raise GraspError(
-                        Outcome.LOST_TARGET,
-                        f"the object was not found: the {' and '.join(missing)} head scanned "
-                        f"{poses} poses",
-                    )
-                before = {s: self.rig.ptus[s].angles() for s in moves}
-                await asyncio.gather(*(self.rig.ptus[s].move_to(*m) for s, m in moves.items()))
-                for s, (pan, tilt) in moves.items():
-                    self._moved_target(s, (pan - before[s][0], tilt - before[s][1]))
-                poses += 1
-                feats = await look(self.rig, time.monotonic(), self.params)
+            track = self.rig.target
+            if track is not None and track.active and not track.auto:
+                feats, poses = await self._scan_for(feats, rings, overlap)
+            else:
+                if track is not None:
+                    track.clear()  # an earlier acquisition's choice: looked for afresh
+                feats, poses = await self._scan_all(feats, rings, overlap)
         return await self.settle(), poses
+
+    def _plans(
+        self, sides: list[str], rings: int, overlap: float
+    ) -> dict[str, tuple[tuple[float, float], tuple[float, float], list[tuple[float, float]]]]:
+        """Per head: where it starts, the scan's step, its poses."""
+        plans = {}
+        for side in sides:
+            ptu = self.rig.ptus[side]
+            fov = self.controllers[side].field_of_view_rad()
+            step = (overlap * fov[0], overlap * fov[1])
+            start = ptu.angles()
+            plans[side] = (start, step, scan_pattern(start, step, ptu.limits_rad(), rings))
+            self._pending.pop(side, None)  # a scan move teaches no gain
+        return plans
+
+    async def _scan_move(self, moves: dict[str, tuple[float, float]]) -> dict[str, ImageFeatures]:
+        before = {s: self.rig.ptus[s].angles() for s in moves}
+        await asyncio.gather(*(self.rig.ptus[s].move_to(*m) for s, m in moves.items()))
+        for s, (pan, tilt) in moves.items():
+            self._moved_target(s, (pan - before[s][0], tilt - before[s][1]))
+        return await look(self.rig, time.monotonic(), self.params)
+
+    async def _scan_for(
+        self, feats: dict[str, ImageFeatures], rings: int, overlap: float
+    ) -> tuple[dict[str, ImageFeatures], int]:
+        """The operator's object: each head that does not see it scans until it does."""
+        plans = {s: p[2] for s, p in self._plans(
+            [s for s in SIDES if feats[s].obj is None], rings, overlap).items()}  # fmt: skip
+        poses = 0
+        while any(feats[s].obj is None for s in plans):
+            moves = {s: plan.pop(0) for s, plan in plans.items()
+                     if feats[s].obj is None and plan}  # fmt: skip
+            if not moves:
+                missing = [s for s in plans if feats[s].obj is None]
+                raise GraspError(
+                    Outcome.LOST_TARGET,
+                    f"the object was not found: the {' and '.join(missing)} head scanned "
+                    f"{poses} poses",
+                )
+            feats = await self._scan_move(moves)
+            poses += 1
+        return feats, poses
+
+    def _sightings(self, side: str, feats: ImageFeatures, ring: int) -> list[Sighting]:
+        cands = [((float(c.o[0]), float(c.o[1])), c.area) for c in feats.candidates
+                 if compact(c)]  # fmt: skip
+        return sightings(self.rig.ptus[side].angles(), cands, self.controllers[side], ring)
+
+    async def _scan_all(
+        self, feats: dict[str, ImageFeatures], rings: int, overlap: float
+    ) -> tuple[dict[str, ImageFeatures], int]:
+        """Both heads scan (``scan_done``), each verges on the smallest thing it saw, and
+        the stereo check decides; the choice is then followed (``keep``)."""
+        plans = self._plans(list(SIDES), rings, overlap)
+        seen = {s: self._sightings(s, feats[s], 0) for s in SIDES}
+        poses = 0
+        while True:
+            moves = {}
+            for s, (start, step, plan) in plans.items():
+                if plan and not scan_done(seen[s], pose_ring(plan[0], start, step)):
+                    moves[s] = plan.pop(0)
+            if not moves:
+                break
+            feats = await self._scan_move(moves)
+            poses += 1
+            for s, pose in moves.items():
+                start, step, _ = plans[s]
+                seen[s] += self._sightings(s, feats[s], pose_ring(pose, start, step))
+        missing = [s for s in SIDES if not seen[s]]
+        if missing:
+            raise GraspError(
+                Outcome.LOST_TARGET,
+                f"the object was not found: the {' and '.join(missing)} head scanned {poses} poses",
+            )
+        aims = {s: smallest(seen[s]) for s in SIDES}
+        raw = dataclasses.replace(self.rig, target=None)
+        await asyncio.gather(*(self.rig.ptus[s].move_to(*a.direction)
+                               for s, a in aims.items() if a is not None))  # fmt: skip
+        feats = await look(raw, time.monotonic(), self.params)
+        feats = {s: self._nearest_centre(s, feats[s], aims[s]) for s in SIDES}
+        feats = self._mend(feats)
+        self.keep(feats)
+        return feats, poses
+
+    def _nearest_centre(
+        self, side: str, feats: ImageFeatures, aim: Sighting | None
+    ) -> ImageFeatures:
+        """The view aimed at a sighting: its object is the candidate nearest the centre of
+        those of the sighting's size (any, if none is)."""
+        c = self.controllers[side].centre
+
+        def unlike(x: ObjectFeatures) -> bool:
+            return aim is not None and not alike(x.area, aim.area)
+
+        best = min(
+            feats.candidates,
+            key=lambda x: (unlike(x), float(np.hypot(x.o[0] - c[0], x.o[1] - c[1]))),
+            default=None,
+        )
+        width = None if best is None else best.width_px
+        return dataclasses.replace(feats, obj=best, object_width_px=width)
+
+    def _mend(self, feats: dict[str, ImageFeatures]) -> dict[str, ImageFeatures]:
+        """Heads aimed at the smallest thing each saw: alike in area, that is the object in
+        both (the layout is no test here: with a wide baseline, objects at other depths
+        shift by other amounts, and a distractors' chance alignment can outvote the object).
+        Unlike, one head has not seen the object apart (merged with a neighbour, hidden, or
+        beyond its scan): its match by the layout in that head's image, if one of its size
+        is there, is taken; else the object is lost (not a distractor taken for it)."""
+        objs = [feats[s].obj for s in SIDES]
+        if objs[0] is None or objs[1] is None or alike(objs[0].area, objs[1].area):
+            return feats
+        centres, gains = self._geometry()
+        k = 0 if objs[0].area < objs[1].area else 1
+        side, o, ot = SIDES[k], feats[SIDES[k]], feats[SIDES[1 - k]]
+        assert o.obj is not None
+        if ot.candidates:
+            found, gap = correspond(o.obj, o, ot, (centres[k], centres[1 - k]),
+                                    (gains[k], gains[1 - k]))  # fmt: skip
+            if gap <= 1.0 and alike(found.area, o.obj.area):
+                log.info("event=acquire_mended %s=%s", other(side), found.o)
+                return feats | {other(side): dataclasses.replace(
+                    ot, obj=found, object_width_px=found.width_px)}  # fmt: skip
+        raise GraspError(
+            Outcome.LOST_TARGET,
+            f"the object was not found: only the {side} head sees one that small "
+            f"({o.obj.area:.0f} px² against {ot.obj.area if ot.obj else 0:.0f})",
+        )
 
     async def run(self) -> None:
         while True:
@@ -573,12 +731,13 @@ class GraspLoop:
             raise GraspError(Outcome.FAULTED, "the arm is not homed")
         await self.rig.arm.set_jaw(p.jaw_open_mm)
         feats = await self._start()
-        if any(feats[s].obj is None for s in SIDES):
+        if not self.vergence.agreed(feats):
             self._phase(record, "acquiring")
             feats, poses = await self.vergence.acquire(feats)
             log.info("grasp=%s event=acquired head_poses=%d", record.id, poses)
             if any(feats[s].obj is None for s in SIDES):
                 raise GraspError(Outcome.LOST_TARGET, "the object is not seen in both images")
+        self.vergence.keep(feats)
         self._phase(record, "searching")
         feats = await self._search(feats)
         self._phase(record, "approaching")

@@ -57,14 +57,15 @@ def pick(feats: ImageFeatures, uv: tuple[float, float]) -> ObjectFeatures:
     return best
 
 
-def match(
+def correspond(
     chosen: ObjectFeatures,
     chosen_feats: ImageFeatures,
     feats: ImageFeatures,
     centre: tuple[tuple[float, float], tuple[float, float]],
     gains: tuple[tuple[float, float], tuple[float, float]],
-) -> ObjectFeatures:
-    """The other image's candidate that corresponds to the chosen one.
+) -> tuple[ObjectFeatures, float]:
+    """The other image's candidate that corresponds to the chosen one, and how far it sits
+    from where the layout carries the chosen one (1: at ``MATCH_TOLERANCE_PX``).
 
     Objects on a table at about the depth the heads look at keep their layout from one
     image to the other, shifted by where each head happens to look (each may fixate a
@@ -96,8 +97,60 @@ def match(
                 best = (*score, shift)
     assert best is not None
     here = angles((chosen,), 0)[0] + best[2]
-    k = int(np.argmin(np.max(np.abs(theirs - here) / tol, axis=1)))
-    return feats.candidates[k]
+    gaps = np.max(np.abs(theirs - here) / tol, axis=1)
+    k = int(np.argmin(gaps))
+    return feats.candidates[k], float(gaps[k])
+
+
+def match(
+    chosen: ObjectFeatures,
+    chosen_feats: ImageFeatures,
+    feats: ImageFeatures,
+    centre: tuple[tuple[float, float], tuple[float, float]],
+    gains: tuple[tuple[float, float], tuple[float, float]],
+) -> ObjectFeatures:
+    """The other image's candidate that corresponds to the chosen one (``correspond``)."""
+    return correspond(chosen, chosen_feats, feats, centre, gains)[0]
+
+
+AREA_RATIO = 2.0
+"""How much the same object's image area may differ between the two heads' cameras (of one
+kind, the lenses' focal lengths within some ±10 %): by the square of its distances' ratio
+and of the lenses', little else. A bright distractor is 2.5 times the object's area or
+more (scenarios/README.md). Areas in pixels, not over the learnt gains: a gain learnt from
+a move while the blob taken switched objects is off by up to 5 times."""
+
+
+MAX_ELONGATION = 1.5
+"""The object, a cylinder or a box seen from above and aside, is a compact blob (1.0-1.2 in
+the simulated rig's views); a piece of a distractor cut by another object or the arm is
+often oblong, and smaller than the whole."""
+
+
+def compact(c: ObjectFeatures) -> bool:
+    """Whether a candidate has the object's shape (not a fragment) for the acquisition."""
+    return c.blob.elongation < MAX_ELONGATION
+
+
+def alike(a: float, b: float) -> bool:
+    """Whether two image areas may be one object's, seen by the two heads."""
+    return 1 / AREA_RATIO <= a / b <= AREA_RATIO
+
+
+def same_object(
+    feats: tuple[ImageFeatures, ImageFeatures],
+    centre: tuple[tuple[float, float], tuple[float, float]],
+    gains: tuple[tuple[float, float], tuple[float, float]],
+) -> bool:
+    """Whether the two images' objects (``obj``, left and right) are one object, without
+    calibration: the layout of what each head sees carries one onto the other (``correspond``,
+    within its tolerance), and their areas are alike. Two heads verging on two objects
+    fail it, unless neither sees anything else and both are alike."""
+    a, b = feats[0].obj, feats[1].obj
+    if a is None or b is None:
+        return False
+    found, gap = correspond(a, feats[0], feats[1], centre, gains)
+    return found is b and gap <= 1.0 and alike(a.area, b.area)
 
 
 @dataclass
@@ -107,18 +160,27 @@ class TargetTrack:
     uv: dict[str, np.ndarray] = field(default_factory=dict)
     chosen_at: dict[str, tuple[float, float]] = field(default_factory=dict)
     """Where it was when chosen (for the API's answer and the overlay)."""
+    auto: bool = False
+    """Chosen by a grasp's acquisition, not by the operator: dropped when the grasp ends."""
+    slack: dict[str, float] = field(default_factory=dict)
+    """How far beyond ``GATE_PX`` it is looked for: half the image motion the heads' moves
+    were predicted to make since it was last seen (the gains that predict it are learnt,
+    and may be off)."""
 
     @property
     def active(self) -> bool:
         return bool(self.uv)
 
-    def choose(self, uv: dict[str, np.ndarray]) -> None:
+    def choose(self, uv: dict[str, np.ndarray], auto: bool = False) -> None:
         self.uv = {s: np.asarray(p, float).copy() for s, p in uv.items()}
         self.chosen_at = {s: (float(p[0]), float(p[1])) for s, p in self.uv.items()}
+        self.auto = auto
 
     def clear(self) -> None:
         self.uv.clear()
         self.chosen_at.clear()
+        self.slack.clear()
+        self.auto = False
 
     def follow(self, side: str, feats: ImageFeatures) -> ImageFeatures:
         """``feats`` with the tracked candidate as the object (None if it is not near where
@@ -126,13 +188,14 @@ class TargetTrack:
         expected = self.uv.get(side)
         if expected is None:
             return feats
-        best, best_d = None, GATE_PX
+        best, best_d = None, GATE_PX + self.slack.get(side, 0.0)
         for c in feats.candidates:
             d = math.hypot(float(c.o[0] - expected[0]), float(c.o[1] - expected[1]))
             if d < best_d:
                 best, best_d = c, d
         if best is not None:
             self.uv[side] = best.o.copy()
+            self.slack[side] = 0.0
         width = None if best is None else best.width_px
         return dataclasses.replace(feats, obj=best, object_width_px=width)
 
@@ -140,6 +203,7 @@ class TargetTrack:
         """The head turned: the object's image moves by about ``image_motion_px``."""
         if side in self.uv:
             self.uv[side] = self.uv[side] + np.asarray(image_motion_px, float)
+            self.slack[side] = self.slack.get(side, 0.0) + 0.5 * math.hypot(*image_motion_px)
 
     def as_dict(self) -> dict[str, list[float] | None]:
         return {s: (None if s not in self.uv else [float(v) for v in self.uv[s]]) for s in SIDES}

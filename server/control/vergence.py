@@ -109,3 +109,59 @@ def scan_pattern(
 
 def _ring(pt: tuple[float, float], start: tuple[float, float], step: tuple[float, float]) -> int:
     return round(max(abs(pt[0] - start[0]) / step[0], abs(pt[1] - start[1]) / step[1]))
+
+
+def pose_ring(
+    pose: tuple[float, float], start: tuple[float, float], step: tuple[float, float]
+) -> int:
+    """Which of ``scan_pattern``'s rings a pose is on (0: the start)."""
+    return _ring(pose, start, step)
+
+
+def direction(
+    angles: tuple[float, float], uv: tuple[float, float], ctl: CameraVergence
+) -> tuple[float, float]:
+    """The head's (pan, tilt) that would bring ``uv``, seen from ``angles``, to the centre:
+    one vergence step without its limits, by the learnt gains."""
+    return (
+        angles[0] - (uv[0] - ctl.centre[0]) / ctl.pan.gain_px_per_rad,
+        angles[1] - (uv[1] - ctl.centre[1]) / ctl.tilt.gain_px_per_rad,
+    )
+
+
+@dataclass(frozen=True)
+class Sighting:
+    """A candidate object seen during a head's scan, in the head's own angles."""
+
+    direction: tuple[float, float]
+    """Where the head would point to centre it (pan, tilt), rad."""
+    area: float
+    """Its image area, px² (the scan's moves teach no gain: one scale for the scan)."""
+    ring: int
+    """The scan ring it was seen from (0: the start)."""
+
+
+def sightings(
+    angles: tuple[float, float],
+    candidates: list[tuple[tuple[float, float], float]],
+    ctl: CameraVergence,
+    ring: int,
+) -> list[Sighting]:
+    """The candidates of one view (image position, area px²) as sightings."""
+    return [Sighting(direction(angles, uv, ctl), area, ring) for uv, area in candidates]
+
+
+def scan_done(seen: list[Sighting], next_ring: int, min_rings: int = 1) -> bool:
+    """Whether a head's scan may stop before ``next_ring``: the paper's rule takes the
+    smallest object, and a distractor may be seen first, so the scan is not stopped at
+    the first hit but goes on through ``min_rings`` rings and one ring beyond the first
+    one that showed a candidate (the scene round what was first seen)."""
+    if not seen:
+        return False
+    first = min(s.ring for s in seen)
+    return next_ring > max(min_rings, first + 1)
+
+
+def smallest(seen: list[Sighting]) -> Sighting | None:
+    """The paper's object over the whole scan: the smallest candidate."""
+    return min(seen, key=lambda s: s.area, default=None)
