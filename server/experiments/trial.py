@@ -222,6 +222,13 @@ async def _run_trial(
             stand = sup.device(names.STAND, StandBase)
             await stand.move_to(left_mm=left, right_mm=right, height_mm=height)
         rig.initialize()
+        # initialize turns the heads behind the drivers' backs (by hand, as an operator
+        # would): the drivers know it only from their next poll. Without waiting for it
+        # the first relative move resolves from the pose read at connect, up to 27° away,
+        # and the trial starts from there, not where its seed put the heads.
+        since = time.monotonic()
+        heads = [sup.devices[names.ptu(s)] for s in names.SIDES if names.ptu(s) in sup.devices]
+        await asyncio.gather(*(d.heard_from(since) for d in heads))
         await arm.move_to(*spec.gripper_start_mm)
         estimator = OracleEstimator(rig) if method == "oracle" else None
         record = ctl.start_grasp(None if estimator else method, estimator=estimator)
