@@ -264,7 +264,7 @@ class VergenceLoop:
         return await self.settle(), poses
 
     def _plans(
-        self, sides: list[str], rings: int, overlap: float
+        self, sides: list[str], rings: int, overlap: float, clamp: bool = False
     ) -> dict[str, tuple[tuple[float, float], tuple[float, float], list[tuple[float, float]]]]:
         """Per head: where it starts, the scan's step, its poses."""
         plans = {}
@@ -273,7 +273,7 @@ class VergenceLoop:
             fov = self.controllers[side].field_of_view_rad()
             step = (overlap * fov[0], overlap * fov[1])
             start = ptu.angles()
-            plans[side] = (start, step, scan_pattern(start, step, ptu.limits_rad(), rings))
+            plans[side] = (start, step, scan_pattern(start, step, ptu.limits_rad(), rings, clamp))
             self._pending.pop(side, None)  # a scan move teaches no gain
         return plans
 
@@ -315,7 +315,7 @@ class VergenceLoop:
     ) -> tuple[dict[str, ImageFeatures], int]:
         """Both heads scan (``scan_done``), each verges on the smallest thing it saw, and
         the stereo check decides; the choice is then followed (``keep``)."""
-        plans = self._plans(list(SIDES), rings, overlap)
+        plans = self._plans(list(SIDES), rings, overlap, clamp=True)
         seen = {s: self._sightings(s, feats[s], 0) for s in SIDES}
         poses = 0
         while True:

@@ -83,14 +83,20 @@ def scan_pattern(
     step: tuple[float, float],
     limits: dict[str, tuple[float, float]],
     rings: int = 4,
+    clamp: bool = False,
 ) -> list[tuple[float, float]]:
     """Head poses for finding an object not in view: square rings around ``start`` (pan,
     tilt in radians), ``step`` apart per axis, nearest ring first, inside ``limits``.
+    ``clamp``: a pose beyond a limit is moved onto it (kept if it is half a step or more
+    from every pose kept and from the start), so that a head started near a limit still
+    looks as far as the unit turns.
 
     The step should be a little under the field of view (so the views overlap); the field
     of view comes from the learnt gains (image size over pixels per radian), not from any
     intrinsics."""
     pan0, tilt0 = start
+    lo_p, hi_p = limits.get("pan", (-math.inf, math.inf))
+    lo_t, hi_t = limits.get("tilt", (-math.inf, math.inf))
     out: list[tuple[float, float]] = []
     for ring in range(1, rings + 1):
         for i in range(-ring, ring + 1):
@@ -98,13 +104,19 @@ def scan_pattern(
                 if max(abs(i), abs(j)) != ring:
                     continue
                 pan, tilt = pan0 + i * step[0], tilt0 + j * step[1]
-                lo_p, hi_p = limits.get("pan", (-math.inf, math.inf))
-                lo_t, hi_t = limits.get("tilt", (-math.inf, math.inf))
                 if lo_p <= pan <= hi_p and lo_t <= tilt <= hi_t:
                     out.append((pan, tilt))
+                elif clamp:
+                    pt = (min(max(pan, lo_p), hi_p), min(max(tilt, lo_t), hi_t))
+                    if all(_apart(pt, q, step) for q in (*out, start)):
+                        out.append(pt)
     # Within a ring, the poses nearest the start first (a ring's corners last).
     out.sort(key=lambda pt: (_ring(pt, start, step), math.hypot(pt[0] - pan0, pt[1] - tilt0)))
     return out
+
+
+def _apart(a: tuple[float, float], b: tuple[float, float], step: tuple[float, float]) -> bool:
+    return abs(a[0] - b[0]) >= 0.5 * step[0] or abs(a[1] - b[1]) >= 0.5 * step[1]
 
 
 def _ring(pt: tuple[float, float], start: tuple[float, float], step: tuple[float, float]) -> int:
