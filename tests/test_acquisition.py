@@ -15,7 +15,7 @@ from target_support import nearest, seen_at
 from server.control.grasp import Outcome
 from server.control.loops import SIDES, GraspError, look
 from server.control.target import TargetTrack, alike, compact
-from server.control.vergence import Sighting, scan_done, smallest
+from server.control.vergence import Sighting, scan_done, scan_pattern, smallest
 from server.pipeline.features import ObjectFeatures
 from server.pipeline.segmentation import Blob
 
@@ -125,3 +125,42 @@ async def test_a_grasp_ends_with_its_own_choice_dropped(still) -> None:
     assert record.outcome == Outcome.SUCCEEDED, record.reason
     assert sup.rig is not None and sup.rig.truth().objects[0].held
     assert not ctl.target.active  # the acquisition's choice is no operator's
+
+
+def test_a_scan_near_a_limit_looks_up_to_the_limit() -> None:
+    step = (0.3, 0.2)
+    limits = {"pan": (-1.0, 1.0), "tilt": (-0.5, 0.3)}
+    dropped = scan_pattern((0.0, 0.15), step, limits, rings=1)
+    clamped = scan_pattern((0.0, 0.15), step, limits, rings=1, clamp=True)
+    assert all(t <= 0.3 for _, t in clamped) and len(clamped) == len(dropped) + 3
+    assert {(p, 0.3) for p in (-0.3, 0.0, 0.3)} <= set(clamped)  # the row at the limit
+    # At the limit already: nothing is added where the head looks now.
+    assert scan_pattern((0.0, 0.3), step, limits, 1, clamp=True) == scan_pattern(
+        (0.0, 0.3), step, limits, 1
+    )
+
+
+async def test_a_trial_starts_with_the_drivers_knowing_where_the_heads_are(monkeypatch) -> None:
+    """The trial's set-up turns the heads behind the drivers' backs; the grasp must start
+    from where the seed put them (truth), not from the pose the drivers read at connect."""
+    import server.control.loops as loops
+    import server.experiments.trial as trial
+    from server.experiments.scenario import load_scenario, trials
+
+    rigs, seen = [], []
+    make_rig = trial.make_rig
+    monkeypatch.setattr(
+        trial, "make_rig", lambda *a, **k: rigs.append(make_rig(*a, **k)) or rigs[-1]
+    )
+    run = loops.GraspLoop._run
+
+    async def first_look(self, record):
+        truth = rigs[-1].truth().ptu
+        seen.append([np.subtract(self.rig.ptus[s].angles(), truth[s]) for s in SIDES])
+        return await run(self, record)
+
+    monkeypatch.setattr(loops.GraspLoop, "_run", first_look)
+    scenario = load_scenario("scenarios/hard.toml")
+    spec = trials(scenario, 1, 1)[0]
+    await trial.run_trial(spec, "lsq", scenario.protocol, gain=1.0)
+    assert seen and np.degrees(np.abs(seen[0])).max() < 1.0, np.degrees(seen[0])
