@@ -58,6 +58,26 @@ def test_a_track_looks_further_after_a_large_head_move() -> None:
     assert not track.auto and not track.active
 
 
+def test_an_acquired_object_not_where_expected_is_taken_up_again_by_its_size() -> None:
+    from server.pipeline.features import ImageFeatures
+
+    def at(uv: tuple[float, float], area: float) -> ObjectFeatures:
+        return dataclasses.replace(_candidate(area, 1.1), o=np.array(uv))
+
+    track = TargetTrack()
+    track.choose({"left": np.array([380.0, 290.0])}, auto=True, areas={"left": 1500.0})
+    # The stand moved: every object 120 px to the left; the object is the one of its size.
+    shifted = (at((80.0, 300.0), 6000.0), at((262.0, 288.0), 1600.0))
+    f = track.follow("left", ImageFeatures(None, None, [], None, shifted))
+    assert f.obj is shifted[1] and track.uv["left"].tolist() == [262.0, 288.0]
+    # Hidden by the gripper: only a distractor is left, 2.5 times its size or more.
+    f = track.follow("left", ImageFeatures(None, None, [], None, (at((260.0, 300.0), 4000.0),)))
+    assert f.obj is None
+    # The operator's choice is looked for where it was, and nowhere else.
+    track.choose({"left": np.array([380.0, 290.0])}, areas={"left": 1500.0})
+    assert track.follow("left", ImageFeatures(None, None, [], None, shifted)).obj is None
+
+
 @pytest.fixture
 async def still():
     """The daemon with the heads left where they start (no vergence before a grasp)."""

@@ -240,8 +240,9 @@ class VergenceLoop:
         track = self.rig.target
         if track is None or (track.active and not track.auto):
             return
-        objs = {s: feats[s].obj for s in SIDES}
-        track.choose({s: o.o for s, o in objs.items() if o is not None}, auto=True)
+        objs = {s: o for s in SIDES if (o := feats[s].obj) is not None}
+        track.choose({s: o.o for s, o in objs.items()}, auto=True,
+                     areas={s: o.area for s, o in objs.items()})  # fmt: skip
 
     async def acquire(
         self, feats: dict[str, ImageFeatures], rings: int = 5, overlap: float = 0.6

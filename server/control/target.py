@@ -166,36 +166,61 @@ class TargetTrack:
     """How far beyond ``GATE_PX`` it is looked for: half the image motion the heads' moves
     were predicted to make since it was last seen (the gains that predict it are learnt,
     and may be off)."""
+    area: dict[str, float] = field(default_factory=dict)
+    """Its image area when last seen: an acquisition's object not seen where expected (the
+    stand moved, a head was bumped) is taken up again by its size."""
 
     @property
     def active(self) -> bool:
         return bool(self.uv)
 
-    def choose(self, uv: dict[str, np.ndarray], auto: bool = False) -> None:
+    def choose(
+        self,
+        uv: dict[str, np.ndarray],
+        auto: bool = False,
+        areas: dict[str, float] | None = None,
+    ) -> None:
         self.uv = {s: np.asarray(p, float).copy() for s, p in uv.items()}
         self.chosen_at = {s: (float(p[0]), float(p[1])) for s, p in self.uv.items()}
         self.auto = auto
+        self.slack.clear()
+        self.area = dict(areas or {})
 
     def clear(self) -> None:
         self.uv.clear()
         self.chosen_at.clear()
         self.slack.clear()
+        self.area.clear()
         self.auto = False
 
     def follow(self, side: str, feats: ImageFeatures) -> ImageFeatures:
         """``feats`` with the tracked candidate as the object (None if it is not near where
-        it was expected); unchanged when nothing is chosen."""
+        it was expected, nor, for an acquisition's choice, of its size anywhere: a whole
+        view shifted keeps it, a gripper hiding it leaves only distractors, 2.5 times its
+        size or more); unchanged when nothing is chosen."""
         expected = self.uv.get(side)
         if expected is None:
             return feats
+        known = self.area.get(side) if self.auto else None
+        # An acquisition's object is only ever one of its size (not a neighbour the gripper
+        # left in view when it hid the object); the operator's is the one where it was.
+        like = [c for c in feats.candidates if known is None or alike(c.area, known)]
         best, best_d = None, GATE_PX + self.slack.get(side, 0.0)
-        for c in feats.candidates:
+        for c in like:
             d = math.hypot(float(c.o[0] - expected[0]), float(c.o[1] - expected[1]))
             if d < best_d:
                 best, best_d = c, d
+        if best is None and known is not None:
+            like = [c for c in like if compact(c)]
+            best = min(
+                like,
+                key=lambda c: math.hypot(float(c.o[0] - expected[0]), float(c.o[1] - expected[1])),
+                default=None,
+            )
         if best is not None:
             self.uv[side] = best.o.copy()
             self.slack[side] = 0.0
+            self.area[side] = best.area
         width = None if best is None else best.width_px
         return dataclasses.replace(feats, obj=best, object_width_px=width)
 
