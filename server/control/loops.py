@@ -250,10 +250,10 @@ class VergenceLoop:
         """Find the object and verge both heads on it. The operator's chosen object: each
         head that does not see it scans (square rings around where it looks, a view's
         ``overlap`` apart, within the unit's limits) until it does. Else both heads scan
-        past the first candidate (``scan_done``), take the smallest thing each saw, verge on
-        it, and check that both fixate one object (``agreed``), mending it by the layout if
-        not. Returns the features and how many head poses were looked at; raises GraspError
-        (lost target) if a head's scan ends without the object."""
+        past the first candidate (``scan_done``), take the smallest compact thing each saw,
+        and must agree on it (``_mend``); the grasp then follows it (``keep``). Returns the
+        features and how many head poses were looked at; raises GraspError (lost target) if
+        a head's scan ends without the object, or only one head sees it apart."""
         async with self._lock:
             track = self.rig.target
             if track is not None and track.active and not track.auto:

@@ -6,7 +6,9 @@ axes pass through the point they fixate (at each image's centre), so an object n
 seen at about the same angular offset from the centre in both images (the offset in pixels
 over each head's learnt pixels-per-radian gain). The choice is then tracked: each new
 frame's candidate nearest to where the chosen one was (moved by what the head did since),
-never the default rule's smallest blob.
+never the default rule's smallest blob. A grasp's acquisition chooses the same way when the
+operator did not (``auto``), and its object is also known by its image area: what the two
+heads fixate must be alike in area, and only a candidate of that size is ever it.
 
 Pure: no I/O; the loops hand it features and head moves.
 """
@@ -135,22 +137,6 @@ def compact(c: ObjectFeatures) -> bool:
 def alike(a: float, b: float) -> bool:
     """Whether two image areas may be one object's, seen by the two heads."""
     return 1 / AREA_RATIO <= a / b <= AREA_RATIO
-
-
-def same_object(
-    feats: tuple[ImageFeatures, ImageFeatures],
-    centre: tuple[tuple[float, float], tuple[float, float]],
-    gains: tuple[tuple[float, float], tuple[float, float]],
-) -> bool:
-    """Whether the two images' objects (``obj``, left and right) are one object, without
-    calibration: the layout of what each head sees carries one onto the other (``correspond``,
-    within its tolerance), and their areas are alike. Two heads verging on two objects
-    fail it, unless neither sees anything else and both are alike."""
-    a, b = feats[0].obj, feats[1].obj
-    if a is None or b is None:
-        return False
-    found, gap = correspond(a, feats[0], feats[1], centre, gains)
-    return found is b and gap <= 1.0 and alike(a.area, b.area)
 
 
 @dataclass
