@@ -96,23 +96,50 @@ def _centred(rig, index: int) -> list[bool]:
     return out
 
 
-async def test_a_distractor_at_the_view_centre_is_not_taken_for_the_object(still) -> None:
+async def test_distractors_at_the_view_centre_are_not_taken_for_the_object(still) -> None:
     sup, ctl = still
     rig = sup.rig
     assert rig is not None
-    # A bright box larger than the object where the heads look, the object out of both
-    # views: both heads agree on the box, and only a scan finds the smaller object.
+    # Two bright boxes larger than the object where the heads look, the object out of both
+    # views: the smallest blob in view is a box, and only a scan finds the object.
     rig.place_object(250.0, -100.0, 40.0)
-    rig.add_distractor(300.0, 0.0, 0.0, size_mm=30.0)
+    rig.add_distractor(300.0, -20.0, 0.0, size_mm=28.0)
+    rig.add_distractor(300.0, 35.0, 0.0, size_mm=28.0)
     raw = dataclasses.replace(ctl.vergence.rig, target=None)
     feats = await look(raw, time.monotonic(), ctl.vergence.params)
-    assert all(feats[s].obj is not None for s in SIDES)
-    assert [nearest(rig, feats[s].obj.o, s) for s in SIDES] == [1, 1]  # the box, by truth
-    ctl.vergence.rig.target = TargetTrack()
-    feats, poses = await ctl.vergence.acquire(feats)
-    assert poses >= 8  # the first ring, all of it
-    assert _centred(rig, 0) == [True, True], [seen_at(rig, 0, s) for s in SIDES]
-    assert [nearest(rig, feats[s].obj.o, s) for s in SIDES] == [0, 0]
+    for s in SIDES:
+        assert {nearest(rig, c.o, s) for c in feats[s].candidates} == {1, 2}, s  # by truth
+    assert not ctl.vergence.agreed(feats)  # more than one candidate: a scan
+    acquired: list[int] = []
+    acquire = ctl.vergence.acquire
+
+    async def watched(feats, *args, **kwargs):
+        out = await acquire(feats, *args, **kwargs)
+        acquired.append(out[1])
+        assert _centred(rig, 0) == [True, True], [seen_at(rig, 0, s) for s in SIDES]
+        return out
+
+    ctl.vergence.acquire = watched  # type: ignore[method-assign]
+    record = ctl.start_grasp()
+    await asyncio.wait_for(ctl.wait(record.id), 60)
+    assert acquired and acquired[0] >= 8  # the first ring, all of it
+    assert record.outcome == Outcome.SUCCEEDED, record.reason
+    assert [o.index for o in rig.truth().objects if o.held] == [0]
+
+
+def test_one_alike_candidate_in_each_view_needs_no_scan() -> None:
+    from server.control.loops import RigHandles, VergenceLoop
+    from server.pipeline.features import ImageFeatures
+
+    def view(*areas: float) -> ImageFeatures:
+        cands = tuple(_candidate(a, 1.1) for a in areas)
+        return ImageFeatures(None, cands[0] if cands else None, [], None, cands)
+
+    loop = VergenceLoop(RigHandles(None, {}, {}, TargetTrack()))  # type: ignore[arg-type]
+    assert loop.agreed({"left": view(1500.0), "right": view(1800.0)})
+    assert not loop.agreed({"left": view(1500.0), "right": view(1500.0, 6000.0)})
+    assert not loop.agreed({"left": view(1500.0), "right": view(4500.0)})  # unlike
+    assert not loop.agreed({"left": view(1500.0), "right": view()})
 
 
 async def test_heads_on_two_objects_are_found_out(still) -> None:

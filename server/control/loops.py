@@ -225,13 +225,20 @@ class VergenceLoop:
         )
 
     def agreed(self, feats: dict[str, ImageFeatures]) -> bool:
-        """Whether the grasp may start on the object both images show without a scan: only
-        the operator's choice (matched when chosen) is. Else two heads that agree may both
-        fixate the one distractor in view, the object out of it: the scan looks round."""
+        """Whether the grasp may start on the object both images show without a scan: the
+        operator's choice (matched when chosen), or one compact candidate in each image,
+        alike in area (nothing else in view to take for it). Else the heads scan: several
+        candidates, or two heads on unlike things, may be a distractor with the object out
+        of view. (A scan costs some 6 s of head moves at real speed.)"""
         if any(feats[s].obj is None for s in SIDES):
             return False
         track = self.rig.target
-        return track is not None and track.active and not track.auto
+        if track is not None and track.active:
+            return not track.auto
+        only = [feats[s].candidates for s in SIDES]
+        return all(len(c) == 1 and compact(c[0]) for c in only) and alike(
+            only[0][0].area, only[1][0].area
+        )
 
     def keep(self, feats: dict[str, ImageFeatures]) -> None:
         """Follow the object both images show from now on (not the smallest blob of each
