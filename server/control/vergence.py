@@ -83,14 +83,20 @@ def scan_pattern(
     step: tuple[float, float],
     limits: dict[str, tuple[float, float]],
     rings: int = 4,
+    clamp: bool = False,
 ) -> list[tuple[float, float]]:
     """Head poses for finding an object not in view: square rings around ``start`` (pan,
     tilt in radians), ``step`` apart per axis, nearest ring first, inside ``limits``.
+    ``clamp``: a pose beyond a limit is moved onto it (kept if it is half a step or more
+    from every pose kept and from the start), so that a head started near a limit still
+    looks as far as the unit turns.
 
     The step should be a little under the field of view (so the views overlap); the field
     of view comes from the learnt gains (image size over pixels per radian), not from any
     intrinsics."""
     pan0, tilt0 = start
+    lo_p, hi_p = limits.get("pan", (-math.inf, math.inf))
+    lo_t, hi_t = limits.get("tilt", (-math.inf, math.inf))
     out: list[tuple[float, float]] = []
     for ring in range(1, rings + 1):
         for i in range(-ring, ring + 1):
@@ -98,14 +104,76 @@ def scan_pattern(
                 if max(abs(i), abs(j)) != ring:
                     continue
                 pan, tilt = pan0 + i * step[0], tilt0 + j * step[1]
-                lo_p, hi_p = limits.get("pan", (-math.inf, math.inf))
-                lo_t, hi_t = limits.get("tilt", (-math.inf, math.inf))
                 if lo_p <= pan <= hi_p and lo_t <= tilt <= hi_t:
                     out.append((pan, tilt))
+                elif clamp:
+                    pt = (min(max(pan, lo_p), hi_p), min(max(tilt, lo_t), hi_t))
+                    if all(_apart(pt, q, step) for q in (*out, start)):
+                        out.append(pt)
     # Within a ring, the poses nearest the start first (a ring's corners last).
     out.sort(key=lambda pt: (_ring(pt, start, step), math.hypot(pt[0] - pan0, pt[1] - tilt0)))
     return out
 
 
+def _apart(a: tuple[float, float], b: tuple[float, float], step: tuple[float, float]) -> bool:
+    return abs(a[0] - b[0]) >= 0.5 * step[0] or abs(a[1] - b[1]) >= 0.5 * step[1]
+
+
 def _ring(pt: tuple[float, float], start: tuple[float, float], step: tuple[float, float]) -> int:
     return round(max(abs(pt[0] - start[0]) / step[0], abs(pt[1] - start[1]) / step[1]))
+
+
+def pose_ring(
+    pose: tuple[float, float], start: tuple[float, float], step: tuple[float, float]
+) -> int:
+    """Which of ``scan_pattern``'s rings a pose is on (0: the start)."""
+    return _ring(pose, start, step)
+
+
+def direction(
+    angles: tuple[float, float], uv: tuple[float, float], ctl: CameraVergence
+) -> tuple[float, float]:
+    """The head's (pan, tilt) that would bring ``uv``, seen from ``angles``, to the centre:
+    one vergence step without its limits, by the learnt gains."""
+    return (
+        angles[0] - (uv[0] - ctl.centre[0]) / ctl.pan.gain_px_per_rad,
+        angles[1] - (uv[1] - ctl.centre[1]) / ctl.tilt.gain_px_per_rad,
+    )
+
+
+@dataclass(frozen=True)
+class Sighting:
+    """A candidate object seen during a head's scan, in the head's own angles."""
+
+    direction: tuple[float, float]
+    """Where the head would point to centre it (pan, tilt), rad."""
+    area: float
+    """Its image area, px² (the scan's moves teach no gain: one scale for the scan)."""
+    ring: int
+    """The scan ring it was seen from (0: the start)."""
+
+
+def sightings(
+    angles: tuple[float, float],
+    candidates: list[tuple[tuple[float, float], float]],
+    ctl: CameraVergence,
+    ring: int,
+) -> list[Sighting]:
+    """The candidates of one view (image position, area px²) as sightings."""
+    return [Sighting(direction(angles, uv, ctl), area, ring) for uv, area in candidates]
+
+
+def scan_done(seen: list[Sighting], next_ring: int, min_rings: int = 1) -> bool:
+    """Whether a head's scan may stop before ``next_ring``: the paper's rule takes the
+    smallest object, and a distractor may be seen first, so the scan is not stopped at
+    the first hit but goes on through ``min_rings`` rings and one ring beyond the first
+    one that showed a candidate (the scene round what was first seen)."""
+    if not seen:
+        return False
+    first = min(s.ring for s in seen)
+    return next_ring > max(min_rings, first + 1)
+
+
+def smallest(seen: list[Sighting]) -> Sighting | None:
+    """The paper's object over the whole scan: the smallest candidate."""
+    return min(seen, key=lambda s: s.area, default=None)
