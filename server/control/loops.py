@@ -37,7 +37,7 @@ from server.control.grasp import (
     excitation_step,
 )
 from server.control.place import Grip
-from server.control.search import between, steer
+from server.control.search import between, close_in_target, steer, sweep_path
 from server.control.target import TargetTrack, match, other, pick
 from server.control.vergence import CameraVergence, scan_pattern
 from server.devices.arm.base import ArmBase
@@ -304,6 +304,18 @@ class SearchMemory:
         self.last_seen_mm = None
 
 
+CLOSE_IN_MIN_MM = 40.0
+"""Nearer than this the approach's own steps close in."""
+STEER_ALIGNED_MM = 25.0
+"""A one-image steer this short means the gripper stands before the object in that image."""
+STEER_DESCENT_MM = 25.0
+"""How far such a gripper descends per steer toward the other view's pencil."""
+
+
+def _polar_heading(p: np.ndarray) -> float:
+    return float(np.arctan2(p[1], p[0]))
+
+
 def _blob_near(blobs: list[Any], point: np.ndarray, radius: float, lo: float, hi: float) -> bool:
     """A blob of area in [lo, hi] with its centroid within ``radius`` of ``point``."""
     return any(
@@ -439,18 +451,33 @@ class GraspLoop:
 
     async def _start(self) -> dict[str, ImageFeatures]:
         """Verge on the object while the arm goes to where the gripper was last seen in both
-        images (if it is not in view already): the two motions are of different devices."""
+        images (if it is not in view already), or else, with free-running cameras and the
+        gripper in neither image, to where its sweep begins: the two motions are of
+        different devices."""
         here = self._arm_xyz()
         first = self.memory.last_seen_mm
+        if first is None and self._watching():
+            seen = await look(self.rig, time.monotonic(), self.features)
+            if all(seen[s].gripper is None for s in SIDES):
+                path = sweep_path(self.rig.arm.search_poses(), here)
+                first = path[0] if path else None
         if first is None or float(np.linalg.norm(first - here)) < 1.0:
             return await self.vergence.settle()
-        await asyncio.gather(self._move_to(first), self.vergence.settle())
+        with contextlib.suppress(GraspError):  # out of reach: the search goes on from here
+            await asyncio.gather(self._move_to(first), self.vergence.settle())
         # The settle's last look may have been taken while the arm still moved.
         return await look(self.rig, time.monotonic(), self.features)
 
+    def _watching(self) -> bool:
+        """Free-running cameras have frames while the arm moves; on-demand ones (the
+        experiments' reproducible mode) render only when a look asks, so each move is
+        looked at from its end, and a trial stays a function of its seed."""
+        return not any(c.config.on_demand for c in self.rig.cameras.values())
+
     async def _search(self, feats: dict[str, ImageFeatures]) -> dict[str, ImageFeatures]:
         """Move the gripper until both cameras see it (the paper's section 6): steered by a
-        view that shows it, else through the arm's search poses, watched on the way."""
+        view that shows it, else swept along the arm's search lines, watched on the way,
+        and steered from the first sighting."""
         if self._seen(feats):
             return feats
         if self.memory.last_seen_mm is not None:  # seen there, and not now: the view changed
@@ -459,21 +486,58 @@ class GraspLoop:
         if self._seen(feats):
             return feats
         here = self._arm_xyz()
-        # Free-running cameras have frames while the arm moves; on-demand ones (the
-        # experiments' reproducible mode) render only when a look asks, so each move is
-        # looked at from its end, and a trial stays a function of its seed.
-        watch = not any(c.config.on_demand for c in self.rig.cameras.values())
-        for xyz in self.rig.arm.search_poses():
+        watch = self._watching()
+        for xyz in sweep_path(self.rig.arm.search_poses(), here):
+            if float(np.linalg.norm(xyz - here)) < 1.0:
+                continue
+            sighting = None
             if watch:
-                feats = await self._watched_move(here, np.array(xyz))
+                feats, sighting = await self._watched_move(here, xyz)
             else:
                 with contextlib.suppress(GraspError):  # out of reach: on from where it is
-                    await self._move_to(np.array(xyz))
+                    await self._move_to(xyz)
                 feats = await look(self.rig, time.monotonic(), self.features)
+            if not self._seen(feats):
+                if sighting is not None:
+                    feats = await self._steer(*sighting)
+                elif any(feats[s].gripper is not None for s in SIDES):
+                    feats = await self._steer(feats)
             here = self._arm_xyz()
             if self._seen(feats):
-                return feats
+                return await self._close_in(feats)
         raise GraspError(Outcome.LOST_TARGET, "the gripper was not found in both images")
+
+    async def _close_in(self, feats: dict[str, ImageFeatures]) -> dict[str, ImageFeatures]:
+        """From where the search saw the gripper, above and often beyond the object (the
+        views' pencil leans toward the cameras: there the gripper is on the cameras' rays
+        to O), to just above the reference point by one estimate (``close_in_target``:
+        straight, or sideways first and then down). Eq 8's steps from up there descend
+        along those rays, where the gripper hides the object. Steered by a view that still
+        shows it if not both do there, and back to where it was seen if that fails."""
+        p = self.params
+        obs = self._observation(feats)
+        here = self._arm_xyz()
+        disp, _ = lsq_displacement(
+            obs.view("left"), obs.view("right"), p.stripe_length_mm,
+            obs.jaw_mm + self.estimator.stripe_width_mm, obs.gripper_yaw,
+        )  # fmt: skip
+        legs = close_in_target(here, disp, p.d_x_mm, p.z_min_mm)
+        if float(np.linalg.norm(legs[-1] - here)) < CLOSE_IN_MIN_MM:
+            return feats
+        log.debug("event=search_close_in from=%s legs=%s", np.round(here), np.round(legs))
+        try:
+            for leg in legs:
+                await self._move_to(leg)
+        except GraspError:
+            pass
+        else:
+            after = await self._steer(await look(self.rig, time.monotonic(), self.features))
+            if self._seen(after):
+                return after
+        await self._move_to(here)
+        feats = await look(self.rig, time.monotonic(), self.features)
+        self._seen(feats)
+        return feats
 
     async def _lost(self, reason: str) -> GraspError:
         """A view lost as a device fails is that device's doing: a camera frozen or black
@@ -495,12 +559,16 @@ class GraspLoop:
                 return GraspError(Outcome.FAULTED, f"{d.name}: {d.fault}")
         return GraspError(Outcome.LOST_TARGET, reason)
 
-    async def _watched_move(self, start: np.ndarray, end: np.ndarray) -> dict[str, ImageFeatures]:
-        """Move from ``start`` to ``end`` looking at every frame on the way; a sighting on
-        the way is gone back to (where the time says the arm was), then steered from."""
+    async def _watched_move(
+        self, start: np.ndarray, end: np.ndarray
+    ) -> tuple[dict[str, ImageFeatures], tuple[dict[str, ImageFeatures], np.ndarray] | None]:
+        """Move from ``start`` to ``end`` looking at every frame on the way. Returns the
+        look after the move and, if a frame on the way showed the gripper in more images
+        than that look, the best such frame's features with the pose the time says the arm
+        was at then (a sighting to steer from)."""
         t0 = time.monotonic()
         move = asyncio.ensure_future(self._move_to(end))
-        sighting: tuple[float, int] | None = None
+        sighting: tuple[float, int, dict[str, ImageFeatures]] | None = None
         try:
             while not move.done():
                 t = time.monotonic()
@@ -511,11 +579,12 @@ class GraspLoop:
                     break
                 seen = peek.result()
                 n = sum(seen[s].gripper is not None for s in SIDES)
+                n += n == 2 and self._both(seen)  # both with the object apart: best
                 if n and (sighting is None or n > sighting[1]):
-                    sighting = (t, n)
+                    sighting = (t, n, seen)
             await move
         except GraspError:  # a pose out of reach: the search goes on from where the arm is
-            return await look(self.rig, time.monotonic(), self.features)
+            return await look(self.rig, time.monotonic(), self.features), None
         except asyncio.CancelledError:
             move.cancel()  # a cancel has stopped the devices already
             raise
@@ -527,44 +596,61 @@ class GraspLoop:
             raise
         t1 = time.monotonic()
         feats = await look(self.rig, t1, self.features)
+        n_end = sum(feats[s].gripper is not None for s in SIDES) + self._both(feats)
         log.debug("event=search_move to=%s took_s=%.2f sighting=%s seen=%s", np.round(end),
                   t1 - t0, sighting and (round(sighting[0] - t0, 2), sighting[1]),
-                  self._seen(feats))  # fmt: skip
-        if self._seen(feats) or sighting is None:
-            return feats
-        with contextlib.suppress(GraspError):
-            await self._move_to(between(start, end, (sighting[0] - t0) / max(t1 - t0, 1e-3)))
-        return await self._steer(await look(self.rig, time.monotonic(), self.features))
+                  self._both(feats))  # fmt: skip
+        if sighting is None or n_end >= sighting[1]:
+            return feats, None
+        at = between(start, end, (sighting[0] - t0) / max(t1 - t0, 1e-3))
+        return feats, (sighting[2], at)
 
     async def _steer(
-        self, feats: dict[str, ImageFeatures], tries: int = 2
+        self, feats: dict[str, ImageFeatures], at: np.ndarray | None = None, tries: int = 4
     ) -> dict[str, ImageFeatures]:
         """Steer a gripper seen in one image toward the object by that image alone; one
-        that hides the object where it is seen backs off along its axis."""
+        that hides the object where it is seen backs off along its axis. ``at``: where the
+        arm was when ``feats`` were seen (a sighting on the way), if not where it is now.
+        Seen in one image only, already before the object there, the gripper is above the
+        other view's pencil: it descends along the one view's ray, a step each try."""
         p = self.params
         for _ in range(tries):
-            if self._seen(feats):
+            here = self._arm_xyz()
+            if at is None and self._seen(feats):
                 return feats
             yaw = self.rig.arm.gripper_yaw_rad()
             if yaw is None:
                 return feats
+            origin = here if at is None else at
+            # The gripper's heading then: as now, turned by the waist since.
+            yaw += _polar_heading(origin) - _polar_heading(here)
             views = [(f.gripper, f.obj) for f in feats.values() if f.gripper is not None]
             g_w = (self.rig.arm.jaw_mm or p.jaw_open_mm) + self.estimator.stripe_width_mm
             moves = [steer(g, o.o, yaw, p.stripe_length_mm, g_w, p.d_x_mm)
                      for g, o in views if o is not None]  # fmt: skip
-            if moves:
+            if at is not None and self._both(feats):
+                move = np.zeros(3)  # seen in both on the way: back to there
+            elif moves:
                 move = np.mean(moves, axis=0)
+                if len(views) == 1 and float(np.hypot(*move[:2])) < STEER_ALIGNED_MM:
+                    move[2] = -STEER_DESCENT_MM
             elif views:
                 move = -p.d_x_mm * np.array([np.cos(yaw), np.sin(yaw), 0.0])
             else:
                 return feats
             log.debug("event=search_steer move=%s views=%d", np.round(move), len(views))
             try:
-                await self._move_by(move)
+                await self._move_to(origin + move)
             except GraspError:
                 return feats
+            at = None
             feats = await look(self.rig, time.monotonic(), self.features)
+        self._seen(feats)
         return feats
+
+    def _both(self, feats: dict[str, ImageFeatures]) -> bool:
+        """Both images show the gripper and the object apart (no memory taken)."""
+        return all(feats[s].gripper is not None and feats[s].obj is not None for s in SIDES)
 
     async def _run(self, record: GraspRecord) -> None:
         p = self.params
