@@ -6,7 +6,8 @@ put back, with the search memory of the first). The moment of the lift is the si
 truth (the object held and risen), not the controller's word; the phases are the grasp's
 own ``grasp_phase`` events, the grasping phase split at the instant the truth says the jaws
 hold the object (ballistic: over, down, close; lift: up). ``vergence`` is the grasp's start:
-the heads' settle, beside the arm's move to where the gripper was last seen. Beside it
+the heads' settle, beside the arm's move to where the gripper was last seen (warm) or its
+search sweep until a frame shows the gripper (cold). Beside it
 stands the motions' physical limit: the time during which at least one device was moving,
 the union of every commanded move's profile at the speeds the daemon runs the devices at
 (the arm at its ``SP`` level, the heads at their set speed): what the grasp would take if
@@ -28,7 +29,8 @@ from server.bench.timing import summary
 
 PHASES = ("acquiring", "vergence", "searching", "approaching", "ballistic", "lift")
 """The shares reported; ``vergence`` is the grasp's start (verging while the arm goes to
-where the gripper was last seen), the rest are the grasp's phases of the same name."""
+where the gripper was last seen, or sweeps for it), the rest are the grasp's phases of the
+same name."""
 TARGET_S = 5.0
 LIFTED_MM = 40.0
 """The object counts as lifted when held and this far above where it rested (of the

@@ -14,7 +14,7 @@ import dataclasses
 import logging
 import time
 import uuid
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Coroutine, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -363,6 +363,8 @@ class GraspLoop:
         cancel's doing, not a fault."""
         self.grip: Grip | None = None
         """Where the object sits in the jaws, once the lift's check saw it go up."""
+        self._sighted: tuple[dict[str, ImageFeatures], np.ndarray] | None = None
+        """A frame on the start's sweep that showed the gripper, and where the arm was."""
 
     def _emit(self, event: GraspEvent) -> None:
         if self.listener is not None:
@@ -452,21 +454,45 @@ class GraspLoop:
     async def _start(self) -> dict[str, ImageFeatures]:
         """Verge on the object while the arm goes to where the gripper was last seen in both
         images (if it is not in view already), or else, with free-running cameras and the
-        gripper in neither image, to where its sweep begins: the two motions are of
-        different devices."""
+        gripper in neither image, while the arm sweeps its search lines until a frame shows
+        the gripper: the motions are of different devices."""
         here = self._arm_xyz()
         first = self.memory.last_seen_mm
         if first is None and self._watching():
             seen = await look(self.rig, time.monotonic(), self.features)
             if all(seen[s].gripper is None for s in SIDES):
-                path = sweep_path(self.rig.arm.search_poses(), here)
-                first = path[0] if path else None
+                await self._beside_settle(self._sweep_until_sighted(here))
+                return await look(self.rig, time.monotonic(), self.features)
         if first is None or float(np.linalg.norm(first - here)) < 1.0:
             return await self.vergence.settle()
-        with contextlib.suppress(GraspError):  # out of reach: the search goes on from here
-            await asyncio.gather(self._move_to(first), self.vergence.settle())
+        await self._beside_settle(self._move_to(first))
         # The settle's last look may have been taken while the arm still moved.
         return await look(self.rig, time.monotonic(), self.features)
+
+    async def _beside_settle(self, motion: Coroutine[Any, Any, Any]) -> None:
+        """Run an arm motion beside the heads' settle; a failure of either stops both."""
+        tasks = [asyncio.ensure_future(motion), asyncio.ensure_future(self.vergence.settle())]
+        try:
+            with contextlib.suppress(GraspError):  # out of reach: the search goes on from here
+                await tasks[0]
+            await tasks[1]
+        except BaseException:
+            for t in tasks:
+                t.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+            raise
+
+    async def _sweep_until_sighted(self, here: np.ndarray) -> None:
+        """The search's sweep, watched, until a frame shows the gripper in an image; what
+        was seen is left for ``_search`` (``_sighted``)."""
+        for xyz in sweep_path(self.rig.arm.search_poses(), here):
+            if float(np.linalg.norm(xyz - here)) < 1.0:
+                continue
+            feats, sighting = await self._watched_move(here, xyz)
+            here = self._arm_xyz()
+            if sighting is not None or any(feats[s].gripper is not None for s in SIDES):
+                self._sighted = sighting or (feats, here)  # the best frame, and where
+                return
 
     def _watching(self) -> bool:
         """Free-running cameras have frames while the arm moves; on-demand ones (the
@@ -478,13 +504,17 @@ class GraspLoop:
         """Move the gripper until both cameras see it (the paper's section 6): steered by a
         view that shows it, else swept along the arm's search lines, watched on the way,
         and steered from the first sighting."""
-        if self._seen(feats):
-            return feats
+        sighted, self._sighted = self._sighted, None
+        if self._seen(feats):  # in view from the start, or found by the start's sweep
+            return feats if sighted is None else await self._close_in(feats)
         if self.memory.last_seen_mm is not None:  # seen there, and not now: the view changed
             self.memory.forget()
-        feats = await self._steer(feats)
+        if sighted is not None and all(feats[s].gripper is None for s in SIDES):
+            feats = await self._steer(*sighted)  # seen on the start's sweep, not now
+        else:
+            feats = await self._steer(feats)
         if self._seen(feats):
-            return feats
+            return feats if sighted is None else await self._close_in(feats)
         here = self._arm_xyz()
         watch = self._watching()
         for xyz in sweep_path(self.rig.arm.search_poses(), here):

@@ -97,11 +97,12 @@ def sweep_path(
     """The order in which to sweep the arm's search poses from ``here``, every leg watched.
 
     Runs of poses at one heading and height are lines. The first pass (the first height)
-    begins on the line nearest ``here``'s heading, entered at ``here``'s radius and run to
-    its farther end; the other lines follow as ``_line_order`` has them, each entered at
-    its nearer end; the first line's part left behind comes last. Later passes follow
-    alike. Starting below the first height, P rises straight up first: the start is clear
-    of everything, the way sideways at its height may not be."""
+    begins on the line nearest ``here``'s heading, entered at ``here``'s radius (from
+    above: at its next pose on the way out) and run to its farther end; the other lines
+    follow as ``_line_order`` has them, each entered at its nearer end; the first line's
+    part left behind comes last. Later passes follow alike. Starting below the first
+    height, P rises straight up first: the start is clear of everything, the way sideways
+    at its height may not be."""
     runs = _runs(poses)
     if not runs:
         return []
@@ -116,7 +117,7 @@ def sweep_path(
         headings = [_polar(run[0])[1] for run in lines]
         rest: list[np.ndarray] = []
         if k == 0:
-            i0 = min(range(len(lines)), key=lambda i: _turn(headings[i], h0))
+            i0 = min(range(len(lines)), key=lambda i: abs(headings[i]))
             line = lines[i0]
             radii = [_polar(p)[0] for p in line]
             if radii[0] > radii[-1]:
@@ -127,7 +128,9 @@ def sweep_path(
             back = [p for p in line[::-1] if _polar(p)[0] < entry - 1.0]
             if entry - radii[0] > radii[-1] - entry:  # the inner end is the farther
                 out, back = back, out
-            path += [np.array([entry * math.cos(h), entry * math.sin(h), z]), *out]
+            if path or not out:  # risen to the line's height, or nowhere further out
+                path.append(np.array([entry * math.cos(h), entry * math.sin(h), z]))
+            path += out  # from above, straight down the line's way (watched all along)
             rest = back
             order = [i for i in _line_order(headings, headings[i0], h0) if i != i0]
         else:
