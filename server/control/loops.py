@@ -168,6 +168,17 @@ class VergenceLoop:
                 side, (ctl.pan.gain_px_per_rad * moved[0], ctl.tilt.gain_px_per_rad * moved[1])
             )
 
+    async def look_toward(self, angles: dict[str, tuple[float, float]]) -> None:
+        """Turn heads to these (pan, tilt) angles: a view the caller knows holds what is
+        looked for (the demo's first grasp's). A move no loop made teaches no gain."""
+        async with self._lock:
+            before = {s: self.rig.ptus[s].angles() for s in angles}
+            for s in angles:
+                self._pending.pop(s, None)
+            await asyncio.gather(*(self.rig.ptus[s].move_to(*a) for s, a in angles.items()))
+            for s, (pan, tilt) in angles.items():
+                self._moved_target(s, (pan - before[s][0], tilt - before[s][1]))
+
     async def choose(self, side: str, uv: tuple[float, float]) -> dict[str, list[float] | None]:
         """The operator's choice: the candidate at ``uv`` in ``side``'s image, and its match
         in the other image, followed from now on (raises NoCandidate)."""
@@ -306,10 +317,21 @@ class SearchMemory:
 
 CLOSE_IN_MIN_MM = 40.0
 """Nearer than this the approach's own steps close in."""
+LEG_STEP_MM = 25.0
+"""A leg looked at only at stops is looked at this often: the views' pencil is about 40 mm
+deep along the lines at the scan height."""
 STEER_ALIGNED_MM = 25.0
 """A one-image steer this short means the gripper stands before the object in that image."""
 STEER_DESCENT_MM = 25.0
 """How far such a gripper descends per steer toward the other view's pencil."""
+
+
+def _sighting_score(feats: dict[str, ImageFeatures]) -> int:
+    """How good a frame pair is to steer from: a view with the gripper and the object
+    counts two, one where the gripper hides the object one, both views with both one more."""
+    views = [feats[s].gripper is not None for s in SIDES]
+    apart = [v and feats[s].obj is not None for v, s in zip(views, SIDES, strict=True)]
+    return sum(views) + sum(apart) + all(apart)
 
 
 def _polar_heading(p: np.ndarray) -> float:
@@ -365,6 +387,10 @@ class GraspLoop:
         """Where the object sits in the jaws, once the lift's check saw it go up."""
         self._sighted: tuple[dict[str, ImageFeatures], np.ndarray] | None = None
         """A frame on the start's sweep that showed the gripper, and where the arm was."""
+        self._swept = False
+        """The search's sweep moved the arm: hand the gripper over near the object."""
+        self._peeked = False
+        """Whether the last watched move lasted long enough for frames on the way."""
 
     def _emit(self, event: GraspEvent) -> None:
         if self.listener is not None:
@@ -453,14 +479,16 @@ class GraspLoop:
 
     async def _start(self) -> dict[str, ImageFeatures]:
         """Verge on the object while the arm goes to where the gripper was last seen in both
-        images (if it is not in view already), or else, with free-running cameras and the
-        gripper in neither image, while the arm sweeps its search lines until a frame shows
-        the gripper: the motions are of different devices."""
+        images (if it is not in view already), or else, with free-running cameras, the
+        object in both images and the gripper in neither, while the arm sweeps its search
+        lines until a frame shows the gripper: the motions are of different devices."""
         here = self._arm_xyz()
         first = self.memory.last_seen_mm
         if first is None and self._watching():
             seen = await look(self.rig, time.monotonic(), self.features)
-            if all(seen[s].gripper is None for s in SIDES):
+            # Not with the object out of a view: the heads scan for it first, and an arm on
+            # the way in front of them may hide it.
+            if all(seen[s].gripper is None and seen[s].obj is not None for s in SIDES):
                 await self._beside_settle(self._sweep_until_sighted(here))
                 return await look(self.rig, time.monotonic(), self.features)
         if first is None or float(np.linalg.norm(first - here)) < 1.0:
@@ -489,7 +517,10 @@ class GraspLoop:
             if float(np.linalg.norm(xyz - here)) < 1.0:
                 continue
             feats, sighting = await self._watched_move(here, xyz)
+            if not self._peeked and sighting is None and not _sighting_score(feats):
+                feats = await self._leg_back(here, xyz, feats)
             here = self._arm_xyz()
+            self._swept = True
             if sighting is not None or any(feats[s].gripper is not None for s in SIDES):
                 self._sighted = sighting or (feats, here)  # the best frame, and where
                 return
@@ -505,16 +536,20 @@ class GraspLoop:
         view that shows it, else swept along the arm's search lines, watched on the way,
         and steered from the first sighting."""
         sighted, self._sighted = self._sighted, None
-        if self._seen(feats):  # in view from the start, or found by the start's sweep
-            return feats if sighted is None else await self._close_in(feats)
-        if self.memory.last_seen_mm is not None:  # seen there, and not now: the view changed
-            self.memory.forget()
+        if self._seen(feats) and not self._swept:  # in view from the start
+            return feats
+        if self.memory.last_seen_mm is not None and not self._seen(feats):
+            self.memory.forget()  # seen there, and not now: the view changed
         if sighted is not None and all(feats[s].gripper is None for s in SIDES):
             feats = await self._steer(*sighted)  # seen on the start's sweep, not now
         else:
             feats = await self._steer(feats)
         if self._seen(feats):
-            return feats if sighted is None else await self._close_in(feats)
+            if not self._swept:
+                return feats
+            feats = await self._close_in(feats)  # found by the start's sweep
+            if self._seen(feats):
+                return feats
         here = self._arm_xyz()
         watch = self._watching()
         for xyz in sweep_path(self.rig.arm.search_poses(), here):
@@ -527,14 +562,18 @@ class GraspLoop:
                 with contextlib.suppress(GraspError):  # out of reach: on from where it is
                     await self._move_to(xyz)
                 feats = await look(self.rig, time.monotonic(), self.features)
+            if not (watch and self._peeked) and sighting is None and not _sighting_score(feats):
+                feats = await self._leg_back(here, xyz, feats)
             if not self._seen(feats):
                 if sighting is not None:
                     feats = await self._steer(*sighting)
                 elif any(feats[s].gripper is not None for s in SIDES):
                     feats = await self._steer(feats)
-            here = self._arm_xyz()
             if self._seen(feats):
-                return await self._close_in(feats)
+                feats = await self._close_in(feats)
+                if self._seen(feats):
+                    return feats
+            here = self._arm_xyz()
         raise GraspError(Outcome.LOST_TARGET, "the gripper was not found in both images")
 
     async def _close_in(self, feats: dict[str, ImageFeatures]) -> dict[str, ImageFeatures]:
@@ -608,8 +647,7 @@ class GraspLoop:
                     peek.cancel()
                     break
                 seen = peek.result()
-                n = sum(seen[s].gripper is not None for s in SIDES)
-                n += n == 2 and self._both(seen)  # both with the object apart: best
+                n = _sighting_score(seen)
                 if n and (sighting is None or n > sighting[1]):
                     sighting = (t, n, seen)
             await move
@@ -625,8 +663,12 @@ class GraspLoop:
                 await move
             raise
         t1 = time.monotonic()
+        # Over in less than two frames' time (an instantaneous rig): nothing was seen on
+        # the way, whatever the frames looked at.
+        period = max(1.0 / c.config.fps for c in self.rig.cameras.values())
+        self._peeked = t1 - t0 >= 2.0 * period
         feats = await look(self.rig, t1, self.features)
-        n_end = sum(feats[s].gripper is not None for s in SIDES) + self._both(feats)
+        n_end = _sighting_score(feats)
         log.debug("event=search_move to=%s took_s=%.2f sighting=%s seen=%s", np.round(end),
                   t1 - t0, sighting and (round(sighting[0] - t0, 2), sighting[1]),
                   self._both(feats))  # fmt: skip
@@ -634,6 +676,23 @@ class GraspLoop:
             return feats, None
         at = between(start, end, (sighting[0] - t0) / max(t1 - t0, 1e-3))
         return feats, (sighting[2], at)
+
+    async def _leg_back(
+        self, start: np.ndarray, end: np.ndarray, feats: dict[str, ImageFeatures]
+    ) -> dict[str, ImageFeatures]:
+        """A leg no frame watched on the way (on-demand cameras; an instantaneous rig): back
+        along it from its end in steps a view's pencil deep, a look at each, until one shows
+        the gripper; the look at the end's again if none does."""
+        n = int(np.ceil(float(np.linalg.norm(end - start)) / LEG_STEP_MM))
+        for k in range(n - 1, 0, -1):
+            try:
+                await self._move_to(between(start, end, k / n))
+            except GraspError:
+                break
+            feats = await look(self.rig, time.monotonic(), self.features)
+            if _sighting_score(feats):
+                return feats
+        return feats
 
     async def _steer(
         self, feats: dict[str, ImageFeatures], at: np.ndarray | None = None, tries: int = 4
@@ -689,6 +748,11 @@ class GraspLoop:
             raise GraspError(Outcome.FAULTED, "the arm is not homed")
         await self.rig.arm.set_jaw(p.jaw_open_mm)
         feats = await self._start()
+        if any(feats[s].obj is None and feats[s].gripper is not None for s in SIDES):
+            # The start's sweep put the gripper between a camera and the object: away
+            # first, or the heads' scan below looks for it behind the gripper.
+            sighted, self._sighted = self._sighted, None
+            feats = await self._steer(*sighted) if sighted else await self._steer(feats)
         if any(feats[s].obj is None for s in SIDES):
             self._phase(record, "acquiring")
             feats, poses = await self.vergence.acquire(feats)

@@ -3,9 +3,11 @@
 Only what the controller knows chooses the spots (``place.free_spot``): near where the
 first grasp found the object, so the cameras that looked there still see it; away from
 where it stood raised (a post the controller took it from stays there) and from where it
-is picked now; every pose of the put-down inside the arm's workspace. While the demo runs
-it alone starts grasps and places (others get 409 ``demo_running``); a cancel or an
-e-stop ends it.
+is picked now, and with the post off the next grasp's way in; every pose of the put-down
+inside the arm's workspace. After a failed cycle, or when a head sees no object, the arm
+stands back and the heads look where they held it first (every spot is near there), so
+the next grasp's acquisition scan finds it again. While the demo runs it alone starts grasps
+and places (others get 409 ``demo_running``); a cancel or an e-stop ends it.
 """
 
 from __future__ import annotations
@@ -36,6 +38,14 @@ log = logging.getLogger("graspd.demo")
 
 RAISED_MM = 10.0
 """An object whose base the grasp found this far above the table stood on something."""
+APPROACH_MM = 70.0
+"""The way in to an object on the table, back from it toward the base: D_x (40 mm) and
+half the jaws' length beyond P (17 mm), a margin besides. A post standing there would be
+met by the jaws on the way in (seen: the grasp after fails, the object thrown)."""
+SPOT_CLEAR_MM = 40.0
+"""... and how far beside that way a post must stand (``free_spot``'s own clearance)."""
+PARK_Z_MM = 200.0
+"""After a failed cycle the arm waits at least this high (the embedded rig's home)."""
 
 
 @dataclass
@@ -88,6 +98,27 @@ def _reachable(control: ControlService) -> Callable[[np.ndarray], bool]:
     return ok
 
 
+def _approach_clear(avoid: list[np.ndarray], clear_mm: float) -> Callable[[np.ndarray], bool]:
+    """Whether the next grasp's way in to a spot keeps ``clear_mm`` from every point of
+    ``avoid`` (the posts it took objects from): the gripper comes from the base's side,
+    its reference point D_x before the object and its jaws reaching half their length
+    beyond P, low where the object lies on the table."""
+
+    def ok(spot: np.ndarray) -> bool:
+        r = float(np.hypot(spot[0], spot[1]))
+        if r < 1e-9:
+            return False
+        u = np.asarray(spot[:2], float) / r
+        for p in avoid:
+            d = np.asarray(p[:2], float) - spot[:2]
+            t = min(max(-float(d @ u), 0.0), APPROACH_MM)
+            if float(np.hypot(*(d + t * u))) < clear_mm:
+                return False
+        return True
+
+    return ok
+
+
 def free_spot_near(
     control: ControlService,
     around: np.ndarray,
@@ -106,7 +137,8 @@ async def _place(
 ) -> None:  # fmt: skip
     grip = control.grip
     assert grip is not None
-    spot = free_spot(rng, around, [*avoid, grip.o_mm], _reachable(control))
+    reachable, clear = _reachable(control), _approach_clear(avoid, SPOT_CLEAR_MM)
+    spot = free_spot(rng, around, [*avoid, grip.o_mm], lambda s: reachable(s) and clear(s))
     if spot is None:
         cycle.place_outcome, cycle.reason = "no_spot", "no free spot found in reach"
         return
@@ -125,12 +157,48 @@ def _cancelled() -> None:
         raise asyncio.CancelledError
 
 
+@dataclass
+class Bearings:
+    """What the demo keeps between cycles to find the object again, all the controller's
+    own: the heads' angles when the first grasp held the object (verged on it: every spot
+    is near there, so a head turned back there sees it), and where the arm stood when the
+    demo began (clear of the table and of both views)."""
+
+    park_mm: np.ndarray
+    heads: dict[str, tuple[float, float]] | None = None
+
+
+async def _recover(control: ControlService, bearings: Bearings, failed: bool) -> None:
+    """Before a grasp, after a failed cycle or with a head that sees no object: the arm
+    goes up and back to where it stood (near the object it may hide it from a head, or
+    merge with it in the image, wherever the head turns), and the heads look where they
+    held the object first; the grasp's acquisition scan starts from there if need be."""
+    vergence = control.vergence
+    lost = any(e is None for e in vergence.last_error_px.values())  # a head sees no object
+    if not (failed or lost):
+        return
+    arm = control.handles().arm
+    pose = arm.pose()
+    if pose["x_mm"] is not None and pose["y_mm"] is not None and pose["z_mm"] is not None:
+        x, y, z = float(pose["x_mm"]), float(pose["y_mm"]), float(pose["z_mm"])
+        # Straight up first, as high as the arm reaches there (up to the park's height).
+        ups = [u for u in np.linspace(float(bearings.park_mm[2]), z, 8) if u > z + 5.0]
+        up = next((u for u in ups if arm.reachable(x, y, u)[0]), None)
+        if up is not None:
+            await arm.move_to(x, y, up)
+    await arm.move_to(*(float(v) for v in bearings.park_mm))
+    control.search_memory.forget()  # seen there before; the object has moved since
+    if bearings.heads is not None:
+        await vergence.look_toward(bearings.heads)
+
+
 async def _cycle(
     control: ControlService, cycle: DemoCycle, rng: np.random.Generator, avoid: list[np.ndarray],
-    around: np.ndarray | None,
+    around: np.ndarray | None, bearings: Bearings, failed: bool,
 ) -> np.ndarray | None:  # fmt: skip
     """One grasp and put-down; returns the spots' centre (the first grasp's O)."""
     if control.grip is None:
+        await _recover(control, bearings, failed)
         grasp = control.start_grasp(demo=True)
         cycle.grasp = grasp.id
         await control.wait(grasp.id)
@@ -142,6 +210,8 @@ async def _cycle(
     grip = control.grip
     if grip is None:
         return around
+    if bearings.heads is None:  # held: the heads verge on it
+        bearings.heads = {s: p.angles() for s, p in control.handles().ptus.items()}
     if around is None:
         around = grip.o_mm.copy()
         base_z = float(grip.p_mm[2]) - grip.base_below_p_mm
@@ -157,13 +227,18 @@ async def run_demo(
     rng = np.random.default_rng(record.seed)
     avoid: list[np.ndarray] = []
     around: np.ndarray | None = None
+    pose = control.handles().arm.pose()
+    park = [pose[k] for k in ("x_mm", "y_mm", "z_mm")]
+    bearings = Bearings(np.array([float(v or 0.0) for v in park]))
+    bearings.park_mm[2] = max(float(bearings.park_mm[2]), PARK_Z_MM)
     try:
         for k in range(1, record.cycles + 1):
             cycle = DemoCycle(k)
             t0 = time.monotonic()
             record.results.append(cycle)
+            failed = len(record.results) > 1 and not record.results[-2].succeeded
             try:
-                around = await _cycle(control, cycle, rng, avoid, around)
+                around = await _cycle(control, cycle, rng, avoid, around, bearings, failed)
             except (NotReady, GraspBusy, ObjectHeld, NothingHeld, LimitError) as e:
                 # Refused (an e-stop, a fault, someone else's motion): the demo ends here.
                 cycle.reason = str(e)
