@@ -320,9 +320,9 @@ CLOSE_IN_MIN_MM = 40.0
 LEG_STEP_MM = 25.0
 """A leg looked at only at stops is looked at this often: the views' pencil is about 40 mm
 deep along the lines at the scan height."""
-STEER_ALIGNED_MM = 25.0
+STEER_ALIGNED_MM = 60.0
 """A one-image steer this short means the gripper stands before the object in that image."""
-STEER_DESCENT_MM = 25.0
+STEER_DESCENT_MM = 40.0
 """How far such a gripper descends per steer toward the other view's pencil."""
 
 
