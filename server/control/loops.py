@@ -14,7 +14,7 @@ import dataclasses
 import logging
 import time
 import uuid
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Coroutine, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -38,7 +38,7 @@ from server.control.grasp import (
     object_shift_px,
 )
 from server.control.place import Grip
-from server.control.search import between, steer
+from server.control.search import between, close_in_target, steer, sweep_path
 from server.control.target import (
     TargetTrack,
     alike,
@@ -187,6 +187,17 @@ class VergenceLoop:
             self.rig.target.head_moved(
                 side, (ctl.pan.gain_px_per_rad * moved[0], ctl.tilt.gain_px_per_rad * moved[1])
             )
+
+    async def look_toward(self, angles: dict[str, tuple[float, float]]) -> None:
+        """Turn heads to these (pan, tilt) angles: a view the caller knows holds what is
+        looked for (the demo's first grasp's). A move no loop made teaches no gain."""
+        async with self._lock:
+            before = {s: self.rig.ptus[s].angles() for s in angles}
+            for s in angles:
+                self._pending.pop(s, None)
+            await asyncio.gather(*(self.rig.ptus[s].move_to(*a) for s, a in angles.items()))
+            for s, (pan, tilt) in angles.items():
+                self._moved_target(s, (pan - before[s][0], tilt - before[s][1]))
 
     async def choose(self, side: str, uv: tuple[float, float]) -> dict[str, list[float] | None]:
         """The operator's choice: the candidate at ``uv`` in ``side``'s image, and its match
@@ -471,6 +482,29 @@ class SearchMemory:
         self.last_seen_mm = None
 
 
+CLOSE_IN_MIN_MM = 40.0
+"""Nearer than this the approach's own steps close in."""
+LEG_STEP_MM = 25.0
+"""A leg looked at only at stops is looked at this often: the views' pencil is about 40 mm
+deep along the lines at the scan height."""
+STEER_ALIGNED_MM = 60.0
+"""A one-image steer this short means the gripper stands before the object in that image."""
+STEER_DESCENT_MM = 40.0
+"""How far such a gripper descends per steer toward the other view's pencil."""
+
+
+def _sighting_score(feats: dict[str, ImageFeatures]) -> int:
+    """How good a frame pair is to steer from: a view with the gripper and the object
+    counts two, one where the gripper hides the object one, both views with both one more."""
+    views = [feats[s].gripper is not None for s in SIDES]
+    apart = [v and feats[s].obj is not None for v, s in zip(views, SIDES, strict=True)]
+    return sum(views) + sum(apart) + all(apart)
+
+
+def _polar_heading(p: np.ndarray) -> float:
+    return float(np.arctan2(p[1], p[0]))
+
+
 def _blob_near(blobs: list[Any], point: np.ndarray, radius: float, lo: float, hi: float) -> bool:
     """A blob of area in [lo, hi] with its centroid within ``radius`` of ``point``."""
     return any(
@@ -518,6 +552,12 @@ class GraspLoop:
         cancel's doing, not a fault."""
         self.grip: Grip | None = None
         """Where the object sits in the jaws, once the lift's check saw it go up."""
+        self._sighted: tuple[dict[str, ImageFeatures], np.ndarray] | None = None
+        """A frame on the start's sweep that showed the gripper, and where the arm was."""
+        self._swept = False
+        """The search's sweep moved the arm: hand the gripper over near the object."""
+        self._peeked = False
+        """Whether the last watched move lasted long enough for frames on the way."""
 
     def _emit(self, event: GraspEvent) -> None:
         if self.listener is not None:
@@ -606,41 +646,134 @@ class GraspLoop:
 
     async def _start(self) -> dict[str, ImageFeatures]:
         """Verge on the object while the arm goes to where the gripper was last seen in both
-        images (if it is not in view already): the two motions are of different devices."""
+        images (if it is not in view already), or else, with free-running cameras, the
+        object in both images and the gripper in neither, while the arm sweeps its search
+        lines until a frame shows the gripper: the motions are of different devices."""
         here = self._arm_xyz()
         first = self.memory.last_seen_mm
+        if first is None and self._watching():
+            seen = await look(self.rig, time.monotonic(), self.features)
+            # Not with the object out of a view: the heads scan for it first, and an arm on
+            # the way in front of them may hide it.
+            if all(seen[s].gripper is None and seen[s].obj is not None for s in SIDES):
+                await self._beside_settle(self._sweep_until_sighted(here))
+                return await look(self.rig, time.monotonic(), self.features)
         if first is None or float(np.linalg.norm(first - here)) < 1.0:
             return await self.vergence.settle()
-        await asyncio.gather(self._move_to(first), self.vergence.settle())
+        await self._beside_settle(self._move_to(first))
         # The settle's last look may have been taken while the arm still moved.
         return await look(self.rig, time.monotonic(), self.features)
 
+    async def _beside_settle(self, motion: Coroutine[Any, Any, Any]) -> None:
+        """Run an arm motion beside the heads' settle; a failure of either stops both."""
+        tasks = [asyncio.ensure_future(motion), asyncio.ensure_future(self.vergence.settle())]
+        try:
+            with contextlib.suppress(GraspError):  # out of reach: the search goes on from here
+                await tasks[0]
+            await tasks[1]
+        except BaseException:
+            for t in tasks:
+                t.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+            raise
+
+    async def _sweep_until_sighted(self, here: np.ndarray) -> None:
+        """The search's sweep, watched, until a frame shows the gripper in an image; what
+        was seen is left for ``_search`` (``_sighted``)."""
+        for xyz in sweep_path(self.rig.arm.search_poses(), here):
+            if float(np.linalg.norm(xyz - here)) < 1.0:
+                continue
+            feats, sighting = await self._watched_move(here, xyz)
+            if not self._peeked and sighting is None and not _sighting_score(feats):
+                feats = await self._leg_back(here, xyz, feats)
+            here = self._arm_xyz()
+            self._swept = True
+            if sighting is not None or any(feats[s].gripper is not None for s in SIDES):
+                self._sighted = sighting or (feats, here)  # the best frame, and where
+                return
+
+    def _watching(self) -> bool:
+        """Free-running cameras have frames while the arm moves; on-demand ones (the
+        experiments' reproducible mode) render only when a look asks, so each move is
+        looked at from its end, and a trial stays a function of its seed."""
+        return not any(c.config.on_demand for c in self.rig.cameras.values())
+
     async def _search(self, feats: dict[str, ImageFeatures]) -> dict[str, ImageFeatures]:
         """Move the gripper until both cameras see it (the paper's section 6): steered by a
-        view that shows it, else through the arm's search poses, watched on the way."""
-        if self._seen(feats):
+        view that shows it, else swept along the arm's search lines, watched on the way,
+        and steered from the first sighting."""
+        sighted, self._sighted = self._sighted, None
+        if self._seen(feats) and not self._swept:  # in view from the start
             return feats
-        if self.memory.last_seen_mm is not None:  # seen there, and not now: the view changed
-            self.memory.forget()
-        feats = await self._steer(feats)
+        if self.memory.last_seen_mm is not None and not self._seen(feats):
+            self.memory.forget()  # seen there, and not now: the view changed
+        if sighted is not None and all(feats[s].gripper is None for s in SIDES):
+            feats = await self._steer(*sighted)  # seen on the start's sweep, not now
+        else:
+            feats = await self._steer(feats)
         if self._seen(feats):
-            return feats
-        here = self._arm_xyz()
-        # Free-running cameras have frames while the arm moves; on-demand ones (the
-        # experiments' reproducible mode) render only when a look asks, so each move is
-        # looked at from its end, and a trial stays a function of its seed.
-        watch = not any(c.config.on_demand for c in self.rig.cameras.values())
-        for xyz in self.rig.arm.search_poses():
-            if watch:
-                feats = await self._watched_move(here, np.array(xyz))
-            else:
-                with contextlib.suppress(GraspError):  # out of reach: on from where it is
-                    await self._move_to(np.array(xyz))
-                feats = await look(self.rig, time.monotonic(), self.features)
-            here = self._arm_xyz()
+            if not self._swept:
+                return feats
+            feats = await self._close_in(feats)  # found by the start's sweep
             if self._seen(feats):
                 return feats
+        here = self._arm_xyz()
+        watch = self._watching()
+        for xyz in sweep_path(self.rig.arm.search_poses(), here):
+            if float(np.linalg.norm(xyz - here)) < 1.0:
+                continue
+            sighting = None
+            if watch:
+                feats, sighting = await self._watched_move(here, xyz)
+            else:
+                with contextlib.suppress(GraspError):  # out of reach: on from where it is
+                    await self._move_to(xyz)
+                feats = await look(self.rig, time.monotonic(), self.features)
+            if not (watch and self._peeked) and sighting is None and not _sighting_score(feats):
+                feats = await self._leg_back(here, xyz, feats)
+            if not self._seen(feats):
+                if sighting is not None:
+                    feats = await self._steer(*sighting)
+                elif any(feats[s].gripper is not None for s in SIDES):
+                    feats = await self._steer(feats)
+            if self._seen(feats):
+                feats = await self._close_in(feats)
+                if self._seen(feats):
+                    return feats
+            here = self._arm_xyz()
         raise GraspError(Outcome.LOST_TARGET, "the gripper was not found in both images")
+
+    async def _close_in(self, feats: dict[str, ImageFeatures]) -> dict[str, ImageFeatures]:
+        """From where the search saw the gripper, above and often beyond the object (the
+        views' pencil leans toward the cameras: there the gripper is on the cameras' rays
+        to O), to just above the reference point by one estimate (``close_in_target``:
+        straight, or sideways first and then down). Eq 8's steps from up there descend
+        along those rays, where the gripper hides the object. Steered by a view that still
+        shows it if not both do there, and back to where it was seen if that fails."""
+        p = self.params
+        obs = self._observation(feats)
+        here = self._arm_xyz()
+        disp, _ = lsq_displacement(
+            obs.view("left"), obs.view("right"), p.stripe_length_mm,
+            obs.jaw_mm + self.estimator.stripe_width_mm, obs.gripper_yaw,
+        )  # fmt: skip
+        legs = close_in_target(here, disp, p.d_x_mm, p.z_min_mm)
+        if float(np.linalg.norm(legs[-1] - here)) < CLOSE_IN_MIN_MM:
+            return feats
+        log.debug("event=search_close_in from=%s legs=%s", np.round(here), np.round(legs))
+        try:
+            for leg in legs:
+                await self._move_to(leg)
+        except GraspError:
+            pass
+        else:
+            after = await self._steer(await look(self.rig, time.monotonic(), self.features))
+            if self._seen(after):
+                return after
+        await self._move_to(here)
+        feats = await look(self.rig, time.monotonic(), self.features)
+        self._seen(feats)
+        return feats
 
     async def _lost(self, reason: str) -> GraspError:
         """A view lost as a device fails is that device's doing: a camera frozen or black
@@ -662,12 +795,16 @@ class GraspLoop:
                 return GraspError(Outcome.FAULTED, f"{d.name}: {d.fault}")
         return GraspError(Outcome.LOST_TARGET, reason)
 
-    async def _watched_move(self, start: np.ndarray, end: np.ndarray) -> dict[str, ImageFeatures]:
-        """Move from ``start`` to ``end`` looking at every frame on the way; a sighting on
-        the way is gone back to (where the time says the arm was), then steered from."""
+    async def _watched_move(
+        self, start: np.ndarray, end: np.ndarray
+    ) -> tuple[dict[str, ImageFeatures], tuple[dict[str, ImageFeatures], np.ndarray] | None]:
+        """Move from ``start`` to ``end`` looking at every frame on the way. Returns the
+        look after the move and, if a frame on the way showed the gripper in more images
+        than that look, the best such frame's features with the pose the time says the arm
+        was at then (a sighting to steer from)."""
         t0 = time.monotonic()
         move = asyncio.ensure_future(self._move_to(end))
-        sighting: tuple[float, int] | None = None
+        sighting: tuple[float, int, dict[str, ImageFeatures]] | None = None
         try:
             while not move.done():
                 t = time.monotonic()
@@ -677,12 +814,12 @@ class GraspLoop:
                     peek.cancel()
                     break
                 seen = peek.result()
-                n = sum(seen[s].gripper is not None for s in SIDES)
+                n = _sighting_score(seen)
                 if n and (sighting is None or n > sighting[1]):
-                    sighting = (t, n)
+                    sighting = (t, n, seen)
             await move
         except GraspError:  # a pose out of reach: the search goes on from where the arm is
-            return await look(self.rig, time.monotonic(), self.features)
+            return await look(self.rig, time.monotonic(), self.features), None
         except asyncio.CancelledError:
             move.cancel()  # a cancel has stopped the devices already
             raise
@@ -693,45 +830,83 @@ class GraspLoop:
                 await move
             raise
         t1 = time.monotonic()
+        # Over in less than two frames' time (an instantaneous rig): nothing was seen on
+        # the way, whatever the frames looked at.
+        period = max(1.0 / c.config.fps for c in self.rig.cameras.values())
+        self._peeked = t1 - t0 >= 2.0 * period
         feats = await look(self.rig, t1, self.features)
+        n_end = _sighting_score(feats)
         log.debug("event=search_move to=%s took_s=%.2f sighting=%s seen=%s", np.round(end),
                   t1 - t0, sighting and (round(sighting[0] - t0, 2), sighting[1]),
-                  self._seen(feats))  # fmt: skip
-        if self._seen(feats) or sighting is None:
-            return feats
-        with contextlib.suppress(GraspError):
-            await self._move_to(between(start, end, (sighting[0] - t0) / max(t1 - t0, 1e-3)))
-        return await self._steer(await look(self.rig, time.monotonic(), self.features))
+                  self._both(feats))  # fmt: skip
+        if sighting is None or n_end >= sighting[1]:
+            return feats, None
+        at = between(start, end, (sighting[0] - t0) / max(t1 - t0, 1e-3))
+        return feats, (sighting[2], at)
+
+    async def _leg_back(
+        self, start: np.ndarray, end: np.ndarray, feats: dict[str, ImageFeatures]
+    ) -> dict[str, ImageFeatures]:
+        """A leg no frame watched on the way (on-demand cameras; an instantaneous rig): back
+        along it from its end in steps a view's pencil deep, a look at each, until one shows
+        the gripper; the look at the end's again if none does."""
+        n = int(np.ceil(float(np.linalg.norm(end - start)) / LEG_STEP_MM))
+        for k in range(n - 1, 0, -1):
+            try:
+                await self._move_to(between(start, end, k / n))
+            except GraspError:
+                break
+            feats = await look(self.rig, time.monotonic(), self.features)
+            if _sighting_score(feats):
+                return feats
+        return feats
 
     async def _steer(
-        self, feats: dict[str, ImageFeatures], tries: int = 2
+        self, feats: dict[str, ImageFeatures], at: np.ndarray | None = None, tries: int = 4
     ) -> dict[str, ImageFeatures]:
         """Steer a gripper seen in one image toward the object by that image alone; one
-        that hides the object where it is seen backs off along its axis."""
+        that hides the object where it is seen backs off along its axis. ``at``: where the
+        arm was when ``feats`` were seen (a sighting on the way), if not where it is now.
+        Seen in one image only, already before the object there, the gripper is above the
+        other view's pencil: it descends along the one view's ray, a step each try."""
         p = self.params
         for _ in range(tries):
-            if self._seen(feats):
+            here = self._arm_xyz()
+            if at is None and self._seen(feats):
                 return feats
             yaw = self.rig.arm.gripper_yaw_rad()
             if yaw is None:
                 return feats
+            origin = here if at is None else at
+            # The gripper's heading then: as now, turned by the waist since.
+            yaw += _polar_heading(origin) - _polar_heading(here)
             views = [(f.gripper, f.obj) for f in feats.values() if f.gripper is not None]
             g_w = (self.rig.arm.jaw_mm or p.jaw_open_mm) + self.estimator.stripe_width_mm
             moves = [steer(g, o.o, yaw, p.stripe_length_mm, g_w, p.d_x_mm)
                      for g, o in views if o is not None]  # fmt: skip
-            if moves:
+            if at is not None and self._both(feats):
+                move = np.zeros(3)  # seen in both on the way: back to there
+            elif moves:
                 move = np.mean(moves, axis=0)
+                if len(views) == 1 and float(np.hypot(*move[:2])) < STEER_ALIGNED_MM:
+                    move[2] = -STEER_DESCENT_MM
             elif views:
                 move = -p.d_x_mm * np.array([np.cos(yaw), np.sin(yaw), 0.0])
             else:
                 return feats
             log.debug("event=search_steer move=%s views=%d", np.round(move), len(views))
             try:
-                await self._move_by(move)
+                await self._move_to(origin + move)
             except GraspError:
                 return feats
+            at = None
             feats = await look(self.rig, time.monotonic(), self.features)
+        self._seen(feats)
         return feats
+
+    def _both(self, feats: dict[str, ImageFeatures]) -> bool:
+        """Both images show the gripper and the object apart (no memory taken)."""
+        return all(feats[s].gripper is not None and feats[s].obj is not None for s in SIDES)
 
     async def _run(self, record: GraspRecord) -> None:
         p = self.params
@@ -740,6 +915,11 @@ class GraspLoop:
             raise GraspError(Outcome.FAULTED, "the arm is not homed")
         await self.rig.arm.set_jaw(p.jaw_open_mm)
         feats = await self._start()
+        if any(feats[s].obj is None and feats[s].gripper is not None for s in SIDES):
+            # The start's sweep put the gripper between a camera and the object: away
+            # first, or the heads' scan below looks for it behind the gripper.
+            sighted, self._sighted = self._sighted, None
+            feats = await self._steer(*sighted) if sighted else await self._steer(feats)
         if not self.vergence.agreed(feats):
             self._phase(record, "acquiring")
             feats, poses = await self.vergence.acquire(feats)
