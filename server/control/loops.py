@@ -491,6 +491,9 @@ STEER_ALIGNED_MM = 60.0
 """A one-image steer this short means the gripper stands before the object in that image."""
 STEER_DESCENT_MM = 40.0
 """How far such a gripper descends per steer toward the other view's pencil."""
+OUT_OF_THE_WAY_MM = (150.0, 100.0, 60.0)
+"""How far a gripper that may hide the object rises before the heads scan again (the first
+of these within reach): from the search's height, out of the views."""
 
 
 def _sighting_score(feats: dict[str, ImageFeatures]) -> int:
@@ -743,6 +746,20 @@ class GraspLoop:
             here = self._arm_xyz()
         raise GraspError(Outcome.LOST_TARGET, "the gripper was not found in both images")
 
+    async def _out_of_the_way(self, feats: dict[str, ImageFeatures]) -> bool:
+        """A gripper seen in either image goes straight up, out of the views, so that a
+        second scan sees what it hid; False (nothing moved) if neither image shows it or no
+        rise is within reach."""
+        if all(feats[s].gripper is None for s in SIDES):
+            return False
+        here = self._arm_xyz()
+        for rise in OUT_OF_THE_WAY_MM:
+            target = here + np.array([0.0, 0.0, rise])
+            if self.rig.arm.reachable(*target)[0]:
+                await self._move_to(target)
+                return True
+        return False
+
     async def _close_in(self, feats: dict[str, ImageFeatures]) -> dict[str, ImageFeatures]:
         """From where the search saw the gripper, above and often beyond the object (the
         views' pencil leans toward the cameras: there the gripper is on the cameras' rays
@@ -922,7 +939,15 @@ class GraspLoop:
             feats = await self._steer(*sighted) if sighted else await self._steer(feats)
         if not self.vergence.agreed(feats):
             self._phase(record, "acquiring")
-            feats, poses = await self.vergence.acquire(feats)
+            try:
+                feats, poses = await self.vergence.acquire(feats)
+            except GraspError as e:
+                # The heads disagree, and the gripper is in a view: it may hide the object
+                # there (the other head's blob is the object, this one's a distractor).
+                if e.outcome != Outcome.LOST_TARGET or not await self._out_of_the_way(feats):
+                    raise
+                feats = await look(self.rig, time.monotonic(), self.features)
+                feats, poses = await self.vergence.acquire(feats)
             log.info("grasp=%s event=acquired head_poses=%d", record.id, poses)
             if any(feats[s].obj is None for s in SIDES):
                 raise GraspError(Outcome.LOST_TARGET, "the object is not seen in both images")
