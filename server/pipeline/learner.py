@@ -68,13 +68,13 @@ class ModelLearner:
     under it, a frame was mis-segmented. A model off by more than this (stripes a third
     longer than told) is never corrected: the estimate stays the model's."""
     reset_after_outliers: int = 3
+    """This many outliers in a row: the rig changed; start again from the model."""
     deadband: float = 0.04
     """A column of A that the moves put closer than this (its norm's difference) to the
     prior's is the prior's: the weak-perspective model misses a long move's perspective
     by a percent or two even when it is right, and fitting that in moves the axis scale,
     hence the reference point, by up to D_x times as much. Outside it, what was learnt is
     used in full (a shrunk correction would be biased by the band)."""
-    """This many outliers in a row: the rig changed; start again from the model."""
     stale_margin: float = 0.05
     """A move that what was learnt misses by this fraction of its motion more than the prior
     does: what was learnt is stale (the stand moved mid-grasp and a move straddling the
@@ -154,10 +154,7 @@ class ModelLearner:
         prior_miss = float(np.linalg.norm(dsep_px - rows @ self._prior_mean.reshape(-1)))
         used_miss = float(np.linalg.norm(dsep_px - rows @ self.used.reshape(-1)))
         if self.accepted and used_miss > prior_miss + self.stale_margin * scale:
-            self.a = self._prior_mean.copy()
-            self._info = np.zeros((9, 9))
-            self._rhs = np.zeros(9)
-            self.accepted = 0
+            self._drop_learnt()
             self.resets += 1
         self._info = self.forgetting * self._info + rows.T @ rows
         self._rhs = self.forgetting * self._rhs + rows.T @ dsep_px
@@ -167,8 +164,12 @@ class ModelLearner:
 
     def forget(self) -> None:
         """Back to the model: nothing learnt."""
-        self.a = np.eye(3)
         self._prior_mean = np.eye(3)
+        self._drop_learnt()
+
+    def _drop_learnt(self) -> None:
+        """Back to the prior (the model, or the warm start): this grasp's moves forgotten."""
+        self.a = self._prior_mean.copy()
         self._info = np.zeros((9, 9))
         self._rhs = np.zeros(9)
         self.accepted = 0
