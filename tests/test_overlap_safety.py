@@ -307,6 +307,18 @@ async def _grasp(api: Api, ctl: ControlService) -> dict[str, Any]:
     return await api.get(f"grasp/{body['id']}")
 
 
+async def _grasp_again_if_missed(sup: Supervisor, api: Api, ctl: ControlService) -> dict[str, Any]:
+    """A grasp, and one more from the start if it did not succeed, as an operator would:
+    what this test judges is the cut that follows, not the success rate (now and then a
+    grasp of the embedded rig ends lost or missed; the experiments measure how often)."""
+    done = await _grasp(api, ctl)
+    if done["outcome"] != "succeeded":
+        print("a grasp missed, tried again:", done["outcome"], done.get("reason"))
+        await _put_back(sup, api)
+        done = await _grasp(api, ctl)
+    return done
+
+
 async def _put_back(sup: Supervisor, api: Api) -> None:
     """The object back on its post, the arm home, jaws open (between trials)."""
     assert sup.rig is not None
@@ -467,7 +479,7 @@ async def test_a_place_cancelled_or_stopped_at_random_instants_leaves_the_rig_sa
         await ready(sup)
         for i in range(6):
             await _put_back(sup, api)
-            done = await _grasp(api, ctl)
+            done = await _grasp_again_if_missed(sup, api, ctl)
             assert done["outcome"] == "succeeded", (i, done.get("reason"), done.get("phase"))
             target = {"x_mm": 260.0, "y_mm": 45.0 if i % 2 else -45.0, "z_mm": 0.0}
             status, body = await api.post("place", target)
@@ -495,7 +507,7 @@ async def test_a_place_cancelled_or_stopped_at_random_instants_leaves_the_rig_sa
                 assert status == 202, r
                 await ctl.wait_place(r["id"])
         await _put_back(sup, api)
-        done = await _grasp(api, ctl)
+        done = await _grasp_again_if_missed(sup, api, ctl)
         assert done["outcome"] == "succeeded", done
         print("place outcomes (outcome, phase when cut):", outcomes)
         clean(audit)

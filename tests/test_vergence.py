@@ -92,3 +92,15 @@ def test_the_field_of_view_follows_the_learnt_gain() -> None:
     assert width == pytest.approx(768 / 1500) and height == pytest.approx(576 / 1500)
     v.pan.observe(0.01, 20.0)  # 2000 px/rad measured
     assert v.field_of_view_rad()[0] == pytest.approx(768 / 2000)
+
+
+def test_an_aim_holds_the_object_off_centre_and_clearing_it_restores_the_fixation() -> None:
+    from server.control.vergence import CameraVergence
+
+    v = CameraVergence()
+    v.aim_px = (-50.0, -100.0)  # the object 100 px above the centre, the gripper below
+    assert v.step((334.0, 188.0)) == (0.0, 0.0) and v.error_px((334.0, 188.0)) == 0.0
+    dpan, dtilt = v.step((384.0, 288.0))  # at the centre: the head turns to put it there
+    assert dpan == pytest.approx(-50.0 / 1500) and dtilt == pytest.approx(-100.0 / 1500)
+    v.aim_px = (0.0, 0.0)
+    assert v.step((384.0, 288.0)) == (0.0, 0.0)

@@ -133,9 +133,17 @@ class VergenceLoop:
 
     def release(self) -> None:
         self._held = max(0, self._held - 1)
+        if self._held == 0:
+            self.frame({})  # a grasp's framing ends with it
         track = self.rig.target
         if self._held == 0 and track is not None and track.auto:
             track.clear()  # the grasp's own choice ends with it
+
+    def frame(self, aims: dict[str, tuple[float, float]]) -> None:
+        """Hold the object at these offsets from each image's centre (px) from now on;
+        the heads not named go back to the paper's fixation (the object at the centre)."""
+        for side in SIDES:
+            self.controllers[side].aim_px = aims.get(side, (0.0, 0.0))
 
     async def step_once(self, feats: dict[str, ImageFeatures] | None = None) -> bool:
         """One look-and-correct of both heads; returns True if a head moved."""
@@ -491,6 +499,9 @@ STEER_ALIGNED_MM = 60.0
 """A one-image steer this short means the gripper stands before the object in that image."""
 STEER_DESCENT_MM = 40.0
 """How far such a gripper descends per steer toward the other view's pencil."""
+STEP_HALVINGS = 2
+"""How often a look-and-move step that took the gripper out of a view is halved, from
+where both images showed it, before the grasp ends lost."""
 OUT_OF_THE_WAY_MM = (150.0, 100.0, 60.0)
 """How far a gripper that may hide the object rises before the heads scan again (the first
 of these within reach): from the search's height, out of the views."""
@@ -1009,9 +1020,27 @@ class GraspLoop:
                 self._phase(record, "grasping")
                 await self._ballistic(xyz, est.displacement, feats)
                 return
+            feats = await self._step_in_view(record, xyz, command, feats)
+        raise GraspError(
+            Outcome.TIMED_OUT, f"reference point not reached in {p.max_repetitions} repetitions"
+        )
+
+    async def _step_in_view(
+        self, record: GraspRecord, xyz: np.ndarray, command: np.ndarray,
+        feats: dict[str, ImageFeatures],
+    ) -> dict[str, ImageFeatures]:  # fmt: skip
+        """One look-and-move step: move by ``command`` from ``xyz``, look, let the outer
+        verging loop re-centre. The views are narrow (some 180 by 135 mm at the object):
+        a long step from high above it can carry the gripper out of one, and nothing can
+        be estimated without it. Then the arm goes back to ``xyz``, where both images
+        showed it, and the step is halved (``STEP_HALVINGS`` times at most); only a
+        gripper lost from there too ends the grasp."""
+        p = self.params
+        framed = False
+        halving = 0
+        while True:
             await self._move_by(command)
-            t_stop = time.monotonic()
-            before, feats = feats, await look(self.rig, t_stop, self.features)
+            before, feats = feats, await look(self.rig, time.monotonic(), self.features)
             # The heads stood still over the move: O moving in the images means the cameras
             # or the object moved under it, and the move's image motion is not the arm's.
             shift = object_shift_px(before, feats)
@@ -1022,12 +1051,44 @@ class GraspLoop:
             if await self.vergence.step_once(feats):
                 self.estimator.cameras_moved()
                 feats = await look(self.rig, time.monotonic(), self.features)
+            if all(feats[s].gripper is not None for s in SIDES):
+                self._seen(feats)
+                return feats
+            if halving == STEP_HALVINGS:
+                break
+            log.debug(
+                "grasp=%s event=step_left_view command_mm=%s framed=%s",
+                record.id, np.round(command, 1), framed,
+            )  # fmt: skip
+            await self._move_to(xyz)
+            feats = await look(self.rig, time.monotonic(), self.features)
             if any(feats[s].gripper is None for s in SIDES):
-                raise await self._lost("the gripper left the view")
-            self._seen(feats)
-        raise GraspError(
-            Outcome.TIMED_OUT, f"reference point not reached in {p.max_repetitions} repetitions"
-        )
+                break
+            if not framed:  # first, both in view with room: the same step again
+                framed, feats = True, await self._frame_both(feats)
+                continue
+            halving, command = halving + 1, command / 2
+        raise await self._lost("the gripper left the view")
+
+    async def _frame_both(self, feats: dict[str, ImageFeatures]) -> dict[str, ImageFeatures]:
+        """Turn the heads so that each image holds the midpoint of O and the gripper's P at
+        its centre, not O: at the reference point P is some 200 px from O and its stripes
+        reach within a few pixels of the border (the views are some 180 by 135 mm at the
+        object), so a step can carry a stripe out. Kept until the grasp ends; the estimate
+        is told the cameras moved."""
+        aims = {}
+        for s in SIDES:
+            g, o = feats[s].gripper, feats[s].obj
+            if g is not None and o is not None:
+                half = (o.o - g.p) / 2
+                aims[s] = (float(half[0]), float(half[1]))
+        self.vergence.frame(aims)
+        log.debug("event=frame_both aims_px=%s", {s: np.round(a) for s, a in aims.items()})
+        steps = self.vergence.steps
+        feats = await self.vergence.settle(max_steps=4)
+        if self.vergence.steps != steps:
+            self.estimator.cameras_moved()
+        return feats
 
     def _object_size_mm(self, feats: dict[str, ImageFeatures], jaw_mm: float) -> float | None:
         """The object's size across the jaws, by the jaws' own image scale (λ_β, section 6)."""

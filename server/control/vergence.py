@@ -55,10 +55,20 @@ class CameraVergence:
     """Image centre: where the optical axis is taken to be."""
     pan: AxisLoop = field(default_factory=lambda: AxisLoop(PRIOR_GAIN_PX_PER_RAD))
     tilt: AxisLoop = field(default_factory=lambda: AxisLoop(PRIOR_GAIN_PX_PER_RAD))
+    aim_px: tuple[float, float] = (0.0, 0.0)
+    """Where the object is held, from the centre (px): (0, 0), the paper's fixation, but
+    while a grasp frames the gripper beside it (``VergenceLoop.frame``)."""
 
     def step(self, obj_uv: tuple[float, float]) -> tuple[float, float]:
         """(Δpan, Δtilt) in radians for the object seen at ``obj_uv``."""
-        return self.pan.step(obj_uv[0] - self.centre[0]), self.tilt.step(obj_uv[1] - self.centre[1])
+        du, dv = self._off(obj_uv)
+        return self.pan.step(du), self.tilt.step(dv)
+
+    def _off(self, obj_uv: tuple[float, float]) -> tuple[float, float]:
+        return (
+            obj_uv[0] - self.centre[0] - self.aim_px[0],
+            obj_uv[1] - self.centre[1] - self.aim_px[1],
+        )
 
     def observe(
         self, moved: tuple[float, float], before: tuple[float, float], after: tuple[float, float]
@@ -67,7 +77,8 @@ class CameraVergence:
         self.tilt.observe(moved[1], after[1] - before[1])
 
     def error_px(self, obj_uv: tuple[float, float]) -> float:
-        return max(abs(obj_uv[0] - self.centre[0]), abs(obj_uv[1] - self.centre[1]))
+        du, dv = self._off(obj_uv)
+        return max(abs(du), abs(dv))
 
     def field_of_view_rad(self) -> tuple[float, float]:
         """The view's width and height in radians, as the gains know them (the image is

@@ -528,15 +528,27 @@ function startStreams() {
   startStream("right");
 }
 
+// The size of the last frame each view drew. A stream that restarts (after a login, a
+// new ticket, the overlay switched) reports a natural size of 0 until its first frame,
+// while the view still shows the last one: a click then is on that frame.
+const frameSize = { left: null, right: null };
+
+function frameOf(side, img) {
+  if (img.naturalWidth) frameSize[side] = [img.naturalWidth, img.naturalHeight];
+  return frameSize[side];
+}
+
 // A click on a camera view chooses the object under it: the image pixel under the pointer
 // (the frame is drawn whole, letterboxed by object-fit: contain).
 function chooseTarget(side, event) {
   const img = event.currentTarget;
-  if (!img.naturalWidth) return;
+  const size = frameOf(side, img);
+  if (!size) return;  // no frame seen yet: nothing to choose from
+  const [w, h] = size;
   const box = img.getBoundingClientRect();
-  const scale = Math.min(box.width / img.naturalWidth, box.height / img.naturalHeight);
-  const u = (event.clientX - box.left - (box.width - img.naturalWidth * scale) / 2) / scale;
-  const v = (event.clientY - box.top - (box.height - img.naturalHeight * scale) / 2) / scale;
+  const scale = Math.min(box.width / w, box.height / h);
+  const u = (event.clientX - box.left - (box.width - w * scale) / 2) / scale;
+  const v = (event.clientY - box.top - (box.height - h * scale) / 2) / scale;
   act(`Target chosen in the ${side} view at (${u.toFixed(0)}, ${v.toFixed(0)})`,
     () => api.post("target", { camera: side, u, v }));
 }
@@ -551,12 +563,18 @@ function watchCameras() {
       $(`#cam-${side}-msg`).textContent = "stream lost: reconnecting…";
       streamRetry[side] = setTimeout(() => startStream(side), 1500);
     });
-    img.addEventListener("load", () => fig.classList.add("live"));
+    img.addEventListener("load", () => {
+      frameOf(side, img);
+      fig.classList.add("live");
+    });
   }
   setInterval(() => {
     for (const side of ["left", "right"]) {
       const img = $(`#cam-${side}`);
-      if (img.naturalWidth > 0) $(`.cam[data-side="${side}"]`).classList.add("live");
+      if (img.naturalWidth > 0) {
+        frameOf(side, img);
+        $(`.cam[data-side="${side}"]`).classList.add("live");
+      }
     }
   }, 500);
   $("#overlay").addEventListener("change", startStreams);
