@@ -133,8 +133,6 @@ class VergenceLoop:
 
     def release(self) -> None:
         self._held = max(0, self._held - 1)
-        if self._held == 0:
-            self.frame({})  # a grasp's framing ends with it
         track = self.rig.target
         if self._held == 0 and track is not None and track.auto:
             track.clear()  # the grasp's own choice ends with it
@@ -615,6 +613,7 @@ class GraspLoop:
             else:
                 record.outcome, record.reason = Outcome.FAULTED, str(e)
         finally:
+            self.vergence.frame({})  # this grasp's framing, if any, is not the next one's
             self.vergence.release()
             record.state = record.phase = "done"
             record.ended = time.time()
