@@ -985,6 +985,13 @@ class GraspLoop:
                 self._emit(GraspProbe(record.id, **record.repetitions[-1]))
                 await self._move_by(est.probe)
                 feats = await look(self.rig, time.monotonic(), self.features)
+                if not self._observation(feats).complete():
+                    # The probe hid the object or took the gripper out of a view: the same
+                    # move the other way teaches as much (the method sees where the arm is).
+                    log.debug("grasp=%s event=probe_reversed probe_mm=%s", record.id, est.probe)
+                    record.repetitions[-1]["probe_mm"] = (-est.probe).tolist()
+                    await self._move_to(xyz - est.probe)
+                    feats = await look(self.rig, time.monotonic(), self.features)
                 continue
             step = approach_step(est.displacement, xyz, p)
             command, reached = step.command, step.reached

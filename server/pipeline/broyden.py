@@ -14,12 +14,6 @@ import numpy as np
 
 from server.pipeline.estimator import Estimate, StereoObservation
 
-PROBE_SIGNS = (-1.0, 1.0, 1.0)
-"""Which way each axis' exploratory move goes: x back toward the base, y and z as they
-come. The grasp starts before the object, on the base side (the paper's reference point):
-a first probe forward took the gripper over the object and hid it in an image, which
-ended 9 of Table 1's 300 Broyden trials at their first or second repetition."""
-
 
 class BroydenEstimator:
     method = "broyden"
@@ -60,8 +54,7 @@ class BroydenEstimator:
                 self._columns.append(ds / dq[k] if abs(dq[k]) > 1e-6 else np.zeros(4))
             if len(self._columns) < 3:
                 probe = np.zeros(3)
-                k = len(self._columns)
-                probe[k] = self.probe_mm * PROBE_SIGNS[k]
+                probe[len(self._columns)] = self.probe_mm
                 return Estimate(np.zeros(3), self.method, None, probe=probe)
             self.j = np.column_stack(self._columns)
         elif moved is not None and float(np.linalg.norm(moved[0])) >= self.min_move_mm:
