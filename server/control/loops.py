@@ -498,8 +498,9 @@ STEER_ALIGNED_MM = 60.0
 STEER_DESCENT_MM = 40.0
 """How far such a gripper descends per steer toward the other view's pencil."""
 STEP_HALVINGS = 2
-"""How often a look-and-move step that took the gripper out of a view is halved, from
-where both images showed it, before the grasp ends lost."""
+"""How often a look-and-move step that took the gripper out of a view, retaken with the
+heads framing both, is halved from where both images showed it before the grasp ends
+lost."""
 OUT_OF_THE_WAY_MM = (150.0, 100.0, 60.0)
 """How far a gripper that may hide the object rises before the heads scan again (the first
 of these within reach): from the search's height, out of the views."""
@@ -1037,10 +1038,11 @@ class GraspLoop:
     ) -> dict[str, ImageFeatures]:  # fmt: skip
         """One look-and-move step: move by ``command`` from ``xyz``, look, let the outer
         verging loop re-centre. The views are narrow (some 180 by 135 mm at the object):
-        a long step from high above it can carry the gripper out of one, and nothing can
-        be estimated without it. Then the arm goes back to ``xyz``, where both images
-        showed it, and the step is halved (``STEP_HALVINGS`` times at most); only a
-        gripper lost from there too ends the grasp."""
+        a step can carry the gripper out of one, and nothing can be estimated without it.
+        Then the arm goes back to ``xyz``, where both images showed it, and takes the same
+        step again with the heads framing both (``_frame_both``), then halved
+        (``STEP_HALVINGS`` times at most); only a gripper lost from ``xyz`` too, or at the
+        last try, ends the grasp."""
         p = self.params
         framed = False
         halving = 0
