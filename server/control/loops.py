@@ -215,12 +215,10 @@ class VergenceLoop:
             raw = dataclasses.replace(self.rig, target=None)  # every candidate, unfollowed
             feats = await look(raw, time.monotonic(), self.params)
             chosen = pick(feats[side], uv)
-            ctl, ctl_o = self.controllers[side], self.controllers[other(side)]
-            found = match(
-                chosen, feats[side], feats[other(side)], (ctl.centre, ctl_o.centre),
-                ((ctl.pan.gain_px_per_rad, ctl.tilt.gain_px_per_rad),
-                 (ctl_o.pan.gain_px_per_rad, ctl_o.tilt.gain_px_per_rad)),
-            )  # fmt: skip
+            centres, gains = self._geometry()
+            k = SIDES.index(side)
+            found = match(chosen, feats[side], feats[other(side)],
+                          (centres[k], centres[1 - k]), (gains[k], gains[1 - k]))  # fmt: skip
             track.choose({side: chosen.o, other(side): found.o})
             self._pending.clear()  # the next step centres another object: no gain to learn
         return track.as_dict()
