@@ -70,7 +70,7 @@ async def test_move_to_reaches_the_target_through_the_nominal_model(rig: Rig) ->
     ("target", "why"),
     [
         ((200.0, 0.0, 30.0), "wrist flex"),
-        ((320.0, 0.0, 5.0), "table clearance"),
+        ((320.0, 0.0, -40.0), "table clearance"),
         ((-100.0, 300.0, 80.0), "heading"),
         ((320.0, float("nan"), 80.0), "non-finite"),
     ],
@@ -85,6 +85,18 @@ async def test_a_target_out_of_bounds_writes_nothing(
     assert goals(emu) == before
     assert len(arm.servo_bus.line.tx_log) == sent  # type: ignore[union-attr]
     assert arm.state == DeviceState.READY and arm.fault is None  # refused, not a fault
+
+
+async def test_reachable_asks_what_a_move_would_and_writes_nothing(rig: Rig) -> None:
+    emu, arm = rig
+    before, sent = goals(emu), len(arm.servo_bus.line.tx_log)  # type: ignore[union-attr]
+    assert arm.reachable(320.0, 60.0, 90.0) == (True, "ok")
+    ok, why = arm.reachable(200.0, 0.0, 30.0)  # level, the wrist would bend beyond 95°
+    assert not ok and "wrist flex" in why
+    assert arm.reachable(200.0, 0.0, 30.0, pitch_deg=-40.0)[0]  # tilted down, it need not
+    assert not arm.reachable(320.0, 0.0, -40.0)[0] and arm.floor_mm == -30.0
+    assert goals(emu) == before
+    assert len(arm.servo_bus.line.tx_log) == sent  # type: ignore[union-attr]
 
 
 async def test_the_servos_own_angle_limits_are_read_and_kept(tmp_path: Path) -> None:
@@ -115,7 +127,7 @@ async def test_a_relative_move_out_of_the_workspace_is_refused_from_where_it_is(
     await arm.move_to(330.0, 0.0, 40.0)
     before = goals(emu)
     with pytest.raises(LimitError, match="table clearance"):
-        await arm.move_by(0.0, 0.0, -30.0)
+        await arm.move_by(0.0, 0.0, -80.0)
     assert goals(emu) == before
 
 

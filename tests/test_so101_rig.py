@@ -223,3 +223,23 @@ def test_graspd_serve_rig_so101_grasps_over_http(tmp_path: Path) -> None:
             if proc.poll() is None:
                 proc.kill()
                 proc.communicate()
+
+
+async def test_an_arm_whose_zeros_put_the_object_out_of_level_reach_grasps_it_tilted(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """Trial 1000040 of scenarios/so101.toml: this arm's true zeros put P some 50 mm above
+    where its nominal model says, so the reference point lies at nominal z -24 mm, below the
+    floor the workspace once had (22 mm) and beyond the shoulder's reach with the gripper
+    level. The grasp's floor is the arm's own, and the last steps go with the gripper
+    pitched down 10°, which the estimate is told."""
+    from server.experiments.scenario import load_scenario, trials
+    from server.experiments.trial import run_trial
+
+    sc = load_scenario(ROOT / "scenarios" / "so101.toml")
+    spec = next(s for s in trials(sc, 100, 1) if s.seed == 1000040)
+    with caplog.at_level("INFO", logger="graspd.control"):
+        r = await run_trial(spec, "lsq", sc.protocol, None, gain=1.0)
+    assert r.success, r.reason
+    assert "event=tilted pitch_deg=-10" in caplog.text
+    assert r.error_mm is not None and r.error_mm < 10.0  # the truth's, at the loop's end

@@ -5,6 +5,7 @@ Pure: it turns estimates into arm targets. ``server.control.loops`` runs it on d
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from enum import StrEnum
@@ -74,13 +75,26 @@ class GraspParams:
     """Opening beyond the object's estimated size before closing."""
     lift_mm: float = 50.0
     z_min_mm: float = 23.0
-    """Lowest P the approach and the grasp ask for: 3 mm above the arm's workspace floor
-    (20 mm, the table clearance). The unit refuses a target on the floor itself more often
+    """Lowest P the approach and the grasp ask for: ``FLOOR_MARGIN_MM`` above the arm's
+    workspace floor (the Movemaster's 20 mm table clearance; the grasp loop takes it from
+    the arm, ``for_arm``). The unit refuses a target on the floor itself more often
     than not (ER 2, a latched fault): it checks the pose its encoder counts make, up to about
     2.5 mm off the one commanded (docs/reliability.md)."""
     grasp_height_mm: float = 6.0
     """P this far above the object point at the grasp: the stripes then clear a small
     object's top while the jaws (``jaw_depth_mm`` deep) straddle it."""
+
+
+FLOOR_MARGIN_MM = 3.0
+"""The grasp's lowest P above the arm's own floor (see ``GraspParams.z_min_mm``)."""
+
+
+def for_arm(params: GraspParams, floor_mm: float | None) -> GraspParams:
+    """``params`` with the lowest P just above the floor of the arm that runs the grasp
+    (unchanged if the arm cannot tell): each arm's workspace knows its own."""
+    if floor_mm is None:
+        return params
+    return dataclasses.replace(params, z_min_mm=floor_mm + FLOOR_MARGIN_MM)
 
 
 def radial(xy: np.ndarray) -> np.ndarray:

@@ -12,6 +12,7 @@ import asyncio
 import contextlib
 import dataclasses
 import logging
+import math
 import time
 import uuid
 from collections.abc import Callable, Coroutine, Sequence
@@ -35,6 +36,7 @@ from server.control.grasp import (
     ballistic_plan,
     cycling_at_best,
     excitation_step,
+    for_arm,
     object_shift_px,
 )
 from server.control.place import Grip
@@ -75,6 +77,23 @@ from server.pipeline.learner import ModelLearner
 
 log = logging.getLogger("graspd.control")
 SIDES = ("left", "right")
+
+
+TILT_DEG = (-10.0, -20.0)
+"""Where a target is out of the arm's reach with the gripper as it is, the same P with the
+gripper pitched down this far, in turn: the wrist then bends and reaches less far (an
+SO-101 low near the table, whose unknown zeros put its nominal frame tens of millimetres
+off). The estimate is told the pitch; the grasp's moves after keep it."""
+TILT_REPORTED_DEG = 5.0
+"""A pitch the arm reports at a grasp's start beyond this was left by an earlier grasp's
+tilt; under it, the gripper is level (a Movemaster reports up to a degree off its 0)."""
+
+
+def standing_tilt_deg(arm: ArmBase) -> float:
+    """The pitch a gripper stands at before anyone here commands one: the arm's report if
+    an earlier grasp left it tilted (beyond ``TILT_REPORTED_DEG``), else level."""
+    reported = float(arm.pose().get("pitch_deg") or 0.0)
+    return reported if abs(reported) >= TILT_REPORTED_DEG else 0.0
 
 
 @dataclass
@@ -552,7 +571,7 @@ class GraspLoop:
         self.rig = rig
         self.memory = memory if memory is not None else SearchMemory()
         self.vergence = vergence
-        self.params = params or GraspParams()
+        self.params = for_arm(params or GraspParams(), rig.arm.floor_mm)
         self.estimator = estimator or make_estimator(method, self.params.stripe_length_mm, learner)
         self.features = features or FeatureParams()
         self.listener = listener
@@ -568,6 +587,8 @@ class GraspLoop:
         self._swept = False
         """The search's sweep moved the arm: hand the gripper over near the object."""
         self._peeked = False
+        self._tilt_deg: float | None = None
+        """The gripper's commanded pitch (``_pitch_deg``); None until first asked."""
         """Whether the last watched move lasted long enough for frames on the way."""
 
     def _emit(self, event: GraspEvent) -> None:
@@ -593,7 +614,16 @@ class GraspLoop:
             self.rig.ptus["right"].angles(),
             yaw,
             self.params.jaw_open_mm if jaw is None else jaw,
+            math.radians(self._pitch_deg()),
         )
+
+    def _pitch_deg(self) -> float:
+        """The gripper's pitch as this grasp commands it (0 level, negative down): what the
+        moves ask for and the estimate is told. Not the arm's report, which on a Movemaster
+        is the pitch its encoder counts make, up to a degree off the commanded 0."""
+        if self._tilt_deg is None:  # until this grasp tilts it
+            self._tilt_deg = standing_tilt_deg(self.rig.arm)
+        return self._tilt_deg
 
     async def run(self, record: GraspRecord) -> GraspRecord:
         self.vergence.hold()
@@ -640,13 +670,36 @@ class GraspLoop:
         try:
             await self.rig.arm.move_by(*(float(c) for c in cmd))
         except LimitError as e:
-            raise GraspError(Outcome.UNREACHABLE, str(e)) from e
+            await self._tilted(self._arm_xyz() + cmd, e)
 
     async def _move_to(self, xyz: np.ndarray) -> None:
+        """P to ``xyz``, the gripper's pitch kept (the estimate is told it at every look)."""
         try:
-            await self.rig.arm.move_to(*(float(c) for c in xyz))
+            x, y, z = (float(c) for c in xyz)
+            await self.rig.arm.move_to(x, y, z, pitch_deg=self._pitch_deg())
         except LimitError as e:
-            raise GraspError(Outcome.UNREACHABLE, str(e)) from e
+            await self._tilted(xyz, e)
+
+    def _reachable(self, xyz: np.ndarray) -> bool:
+        """Whether the arm would take P to ``xyz`` with the gripper's pitch as it is."""
+        x, y, z = (float(c) for c in xyz)
+        return self.rig.arm.reachable(x, y, z, pitch_deg=self._pitch_deg())[0]
+
+    async def _tilted(self, xyz: np.ndarray, refused: LimitError) -> None:
+        """P to ``xyz``, which the arm refused with the gripper as it is, with the gripper
+        tilted further down (``TILT_DEG``) where that is within reach; else unreachable."""
+        now = self._pitch_deg()
+        x, y, z = (float(c) for c in xyz)
+        for pitch in TILT_DEG:
+            if pitch < now - 0.5 and self.rig.arm.reachable(x, y, z, pitch_deg=pitch)[0]:
+                log.info("event=tilted pitch_deg=%.0f to=%s", pitch, np.round(xyz, 1))
+                try:
+                    await self.rig.arm.move_to(x, y, z, pitch_deg=pitch)
+                except LimitError as e:
+                    raise GraspError(Outcome.UNREACHABLE, str(e)) from e
+                self._tilt_deg = pitch
+                return
+        raise GraspError(Outcome.UNREACHABLE, str(refused)) from refused
 
     def _seen(self, feats: dict[str, ImageFeatures]) -> bool:
         """Whether both images show the gripper and the object apart (the gripper may hide
@@ -764,7 +817,7 @@ class GraspLoop:
         here = self._arm_xyz()
         for rise in OUT_OF_THE_WAY_MM:
             target = here + np.array([0.0, 0.0, rise])
-            if self.rig.arm.reachable(*target)[0]:
+            if self._reachable(target):
                 await self._move_to(target)
                 return True
         return False
@@ -781,7 +834,7 @@ class GraspLoop:
         here = self._arm_xyz()
         disp, _ = lsq_displacement(
             obs.view("left"), obs.view("right"), p.stripe_length_mm,
-            obs.jaw_mm + self.estimator.stripe_width_mm, obs.gripper_yaw,
+            obs.jaw_mm + self.estimator.stripe_width_mm, obs.gripper_yaw, obs.gripper_pitch,
         )  # fmt: skip
         legs = close_in_target(here, disp, p.d_x_mm, p.z_min_mm)
         if float(np.linalg.norm(legs[-1] - here)) < CLOSE_IN_MIN_MM:
@@ -996,6 +1049,8 @@ class GraspLoop:
             command, reached = step.command, step.reached
             if est.excite is not None:  # the method asks to see one direction alone
                 command = excitation_step(command, est.excite, est.excite_room_mm)
+                if command is not step.command and not self._reachable(xyz + command):
+                    command = step.command  # the arm cannot go there: learn from the steps
                 reached = reached and command is step.command
             error = float(np.max(np.abs(step.error)))
             excited = command is not step.command
@@ -1117,7 +1172,7 @@ class GraspLoop:
         obs = self._observation(feats)
         _, jac = lsq_displacement(
             obs.view("left"), obs.view("right"), p.stripe_length_mm,
-            obs.jaw_mm + self.estimator.stripe_width_mm, obs.gripper_yaw,
+            obs.jaw_mm + self.estimator.stripe_width_mm, obs.gripper_yaw, obs.gripper_pitch,
         )  # fmt: skip
         if plan.rise is not None:
             await self._move_to(plan.rise)

@@ -8,6 +8,7 @@ workspace check), so a stop or a cancel cuts it short like any other.
 from __future__ import annotations
 
 import logging
+import math
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -15,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from server.control.loops import RigHandles, VergenceLoop, look
+from server.control.loops import RigHandles, VergenceLoop, look, standing_tilt_deg
 from server.control.place import Grip, PlaceParams, descent, place_plan
 from server.devices.errors import DeviceError, LimitError, NotReady
 from server.pipeline.estimator import DisplacementEstimator, StereoObservation
@@ -104,6 +105,7 @@ class PlaceLoop:
             obs = StereoObservation(
                 feats["left"], feats["right"], self.rig.ptus["left"].angles(),
                 self.rig.ptus["right"].angles(), yaw, grip.size_mm,
+                math.radians(standing_tilt_deg(self.arm)),
             )  # fmt: skip
             if not obs.complete():
                 return None

@@ -33,24 +33,38 @@ def predicted_camera_rows(pan: float, tilt: float) -> np.ndarray:
     return np.asarray(r[:, :2].T)  # image x and y axes in the robot frame
 
 
-def affine_camera(view: CameraView, G_l: float, G_w: float, yaw: float) -> np.ndarray:
+def affine_camera(
+    view: CameraView, G_l: float, G_w: float, yaw: float, pitch: float = 0.0
+) -> np.ndarray:
     """M (2 x 3): x and y columns from the stripes' parallelogram, z from pan and tilt.
 
     The z column is the head model's (pan and tilt, the stand taken as aligned), rotated and
     scaled onto the image by the 2-D Procrustes fit of the model's x and y columns to the
     measured ones, which absorbs the unknown roll and scale.
-    """
+
+    ``pitch``: the gripper's axis' elevation as the arm reports it (0 level). The stripes
+    then lie along the tilted axis: their image is cos·(horizontal heading) + sin·z, so the
+    heading's column is that less the z column's part, fitted with it (a few rounds: the z
+    column's fit depends on the x and y columns, so the two are fitted in turn)."""
     u_r = np.array([math.cos(yaw), math.sin(yaw)])
     u_t = np.array([-math.sin(yaw), math.cos(yaw)])
     col_r = view.alpha_dir * view.g_l / G_l  # image of 1 mm along the gripper's axis
     col_t = view.beta_dir * view.g_w / G_w  # image of 1 mm along its lateral axis
-    # M[:, :2] @ [u_r u_t] = [col_r col_t]  =>  M[:, :2] = [col_r col_t] @ [u_r u_t]^T
-    a = np.column_stack([col_r, col_t]) @ np.vstack([u_r, u_t])
     pred = predicted_camera_rows(view.pan, view.tilt)
-    u, _, vt = np.linalg.svd(a @ pred[:, :2].T)
-    rot = u @ np.diag([1.0, float(np.sign(np.linalg.det(u @ vt)))]) @ vt
-    scale = float(np.trace(rot.T @ a @ pred[:, :2].T)) / float(np.sum(pred[:, :2] ** 2))
-    return np.column_stack([a, scale * rot @ pred[:, 2]])
+    c, s = math.cos(pitch), math.sin(pitch)
+    col_z = np.zeros(2)
+    for _ in range(1 if pitch == 0.0 else 20):  # converges by about sin(pitch) a round
+        last = col_z
+        col_h = (col_r - s * col_z) / c  # image of 1 mm along the axis' heading, level
+        # M[:, :2] @ [u_r u_t] = [col_h col_t]  =>  M[:, :2] = [col_h col_t] @ [u_r u_t]^T
+        a = np.column_stack([col_h, col_t]) @ np.vstack([u_r, u_t])
+        u, _, vt = np.linalg.svd(a @ pred[:, :2].T)
+        rot = u @ np.diag([1.0, float(np.sign(np.linalg.det(u @ vt)))]) @ vt
+        scale = float(np.trace(rot.T @ a @ pred[:, :2].T)) / float(np.sum(pred[:, :2] ** 2))
+        col_z = scale * rot @ pred[:, 2]
+        if float(np.linalg.norm(col_z - last)) < 1e-9 * max(float(np.linalg.norm(col_z)), 1e-9):
+            break
+    return np.column_stack([a, col_z])
 
 
 def triangulate(ms: list[np.ndarray], seps: list[np.ndarray]) -> np.ndarray:
@@ -61,9 +75,9 @@ def triangulate(ms: list[np.ndarray], seps: list[np.ndarray]) -> np.ndarray:
 
 
 def lsq_displacement(
-    left: CameraView, right: CameraView, G_l: float, G_w: float, yaw: float
+    left: CameraView, right: CameraView, G_l: float, G_w: float, yaw: float, pitch: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """Δ from P to O, and the stacked 4 x 3 image Jacobian used for it."""
-    ms = [affine_camera(v, G_l, G_w, yaw) for v in (left, right)]
+    ms = [affine_camera(v, G_l, G_w, yaw, pitch) for v in (left, right)]
     seps = [v.o - v.p for v in (left, right)]
     return triangulate(ms, seps), np.vstack(ms)

@@ -32,6 +32,9 @@ class StereoObservation:
     """Heading of the gripper's axis from the arm's own report, radians."""
     jaw_mm: float
     """G_w: the commanded jaw opening."""
+    gripper_pitch: float = 0.0
+    """Elevation of the gripper's axis from the arm's own report, radians (0 level): the
+    pitch it was commanded, which an uncalibrated arm's zeros make only nominal."""
 
     def complete(self) -> bool:
         return all(f.gripper is not None and f.obj is not None for f in (self.left, self.right))
@@ -163,7 +166,9 @@ class DisplacementEstimator:
             d = displacement
             displacement = np.array([c * d[0] - s_ * d[1], s_ * d[0] + c * d[1], d[2]])
             return Estimate(displacement, "paper")
-        displacement, j_model = lsq_displacement(left, right, self.G_l, g_w, obs.gripper_yaw)
+        displacement, j_model = lsq_displacement(
+            left, right, self.G_l, g_w, obs.gripper_yaw, obs.gripper_pitch
+        )
         if self.method == "lsq":
             return Estimate(displacement, "lsq", j_model)
         return self._adaptive(obs, np.asarray(arm_xyz, float), j_model)

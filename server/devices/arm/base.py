@@ -66,8 +66,14 @@ class ArmBase(Device):
         """Where to put P, in this order, to bring the gripper into both cameras' view when
         it is not seen (section 6); every pose inside the arm's workspace."""
 
-    def reachable(self, x: float, y: float, z: float) -> tuple[bool, str]:
-        """Whether ``move_to(x, y, z)`` (pitch and roll 0) would be accepted, and
+    @property
+    def floor_mm(self) -> float | None:
+        """The lowest z of P this arm accepts (its workspace's floor, in its own frame), or
+        None if it cannot tell: the grasp's lowest target sits just above it."""
+        return None
+
+    def reachable(self, x: float, y: float, z: float, pitch_deg: float = 0.0) -> tuple[bool, str]:
+        """Whether ``move_to(x, y, z, pitch_deg)`` (roll 0) would be accepted, and
         why not: for plans of several moves, checked before the first is sent. An arm that
         cannot tell says yes; its moves are still checked as they go."""
         return True, "ok"

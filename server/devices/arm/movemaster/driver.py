@@ -228,8 +228,12 @@ class MovemasterArm(ArmBase):
             interrupted = await self._exchange(b"GC", gate, jaw=0.0)
         return self._result({"jaw_mm": 0.0}, {"jaw_mm": 0.0}, interrupted)
 
-    def reachable(self, x: float, y: float, z: float) -> tuple[bool, str]:
-        target = {"x_mm": x, "y_mm": y, "z_mm": z, "pitch_deg": 0.0, "roll_deg": 0.0}
+    @property
+    def floor_mm(self) -> float:
+        return self.config.workspace.z_min_mm
+
+    def reachable(self, x: float, y: float, z: float, pitch_deg: float = 0.0) -> tuple[bool, str]:
+        target = {"x_mm": x, "y_mm": y, "z_mm": z, "pitch_deg": pitch_deg, "roll_deg": 0.0}
         try:
             self._check_workspace(target)
         except LimitError as e:

@@ -14,9 +14,13 @@ JOINTS = ("shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex", "wrist_ro
 
 
 def _workspace() -> Workspace:
-    # Inside what the nominal model reaches with the gripper level (pitch 0): the wrist's
-    # ±95° leaves only radii beyond about 270 mm near the table.
-    return Workspace(z_min_mm=22.0, z_max_mm=260.0, r_min_mm=150.0, r_max_mm=400.0,
+    # Round what the nominal model reaches with the gripper level (pitch 0; the wrist's ±95°
+    # leaves only radii beyond about 270 mm near the table), in the nominal frame. With the
+    # encoder zeros unknown (±5°) that frame puts P up to some 60 mm above or below where it
+    # truly is (docs/so101.md), so the floor is the model's reach, not the table: the table
+    # is kept by the grasp aiming at the object it sees. Set z_min_mm for your arm (jog the
+    # jaws down to the table, read z, add 20) to make it a table guard.
+    return Workspace(z_min_mm=-30.0, z_max_mm=260.0, r_min_mm=150.0, r_max_mm=430.0,
                      yaw_max_deg=100.0)  # fmt: skip
 
 
