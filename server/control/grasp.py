@@ -80,6 +80,22 @@ class GraspParams:
     the arm, ``for_arm``). The unit refuses a target on the floor itself more often
     than not (ER 2, a latched fault): it checks the pose its encoder counts make, up to about
     2.5 mm off the one commanded (docs/reliability.md)."""
+    fixed_jaw_mm: float | None = None
+    """The arm's fixed jaw, if one stays (``ArmBase.fixed_jaw_mm``; taken from the arm,
+    ``for_arm``): its inner face this far to the gripper's right of P. None: parallel jaws."""
+    fixed_jaw_gap_mm: float = 5.0
+    """With a fixed jaw: room between it and the object as the jaws go down (the approach's
+    tolerance and the estimate's lateral error, some 2 mm at most on the SO-101 rig); then
+    the gripper moves across by as much, less ``fixed_jaw_short_mm``, to bring the fixed
+    jaw up to the object where it stands, and the moving jaw closes onto it. (Closing the
+    moving jaw alone would push the object across, off what it stands on, and the moving
+    jaw would catch that.)"""
+    fixed_jaw_short_mm: float = 0.5
+    """The move across stops this short of the object's estimated side: the fixed jaw does
+    not push it, and the moving jaw closes the rest."""
+    grasp_open_mm: float | None = None
+    """How wide the jaws open over the object; None: ``jaw_open_mm`` (with a fixed jaw, the
+    arm's widest, ``for_arm``)."""
     grasp_height_mm: float = 6.0
     """P this far above the object point at the grasp: the stripes then clear a small
     object's top while the jaws (``jaw_depth_mm`` deep) straddle it."""
@@ -89,12 +105,20 @@ FLOOR_MARGIN_MM = 3.0
 """The grasp's lowest P above the arm's own floor (see ``GraspParams.z_min_mm``)."""
 
 
-def for_arm(params: GraspParams, floor_mm: float | None) -> GraspParams:
-    """``params`` with the lowest P just above the floor of the arm that runs the grasp
-    (unchanged if the arm cannot tell): each arm's workspace knows its own."""
-    if floor_mm is None:
-        return params
-    return dataclasses.replace(params, z_min_mm=floor_mm + FLOOR_MARGIN_MM)
+def for_arm(
+    params: GraspParams,
+    floor_mm: float | None,
+    fixed_jaw_mm: float | None = None,
+    widest_mm: float | None = None,
+) -> GraspParams:
+    """``params`` for the arm that runs the grasp: the lowest P just above its own floor
+    (unchanged if it cannot tell), and its gripper's fixed jaw, if it has one, with the
+    jaws opening to their widest (``widest_mm``) over the object."""
+    if floor_mm is not None:
+        params = dataclasses.replace(params, z_min_mm=floor_mm + FLOOR_MARGIN_MM)
+    if fixed_jaw_mm is not None:
+        params = dataclasses.replace(params, fixed_jaw_mm=fixed_jaw_mm, grasp_open_mm=widest_mm)
+    return params
 
 
 def radial(xy: np.ndarray) -> np.ndarray:
@@ -232,7 +256,11 @@ class BallisticPlan:
     """P where the jaws straddle the object."""
     lift: np.ndarray
     opening_mm: float
-    """Jaw opening before closing: the object's size plus the margin."""
+    """Jaw opening before closing: the object's size plus the margin (with a fixed jaw, as
+    wide as they went down: the moving jaw then closes the object onto the fixed one)."""
+    touch: np.ndarray | None = None
+    """With a fixed jaw: P after the move across from ``grasp`` that brings the fixed jaw
+    against the object, before the moving one closes; None with parallel jaws."""
 
 
 def ballistic_plan(
@@ -241,14 +269,25 @@ def ballistic_plan(
     """The open-loop grasp (the paper's section 6): over the object, down, open, close, lift.
     The paper rises, then moves over; where the open jaws straddle the object both are one."""
     o = arm_xyz + displacement
-    above = np.array([o[0], o[1], max(o[2] + params.clearance_mm, arm_xyz[2])])
-    z = max(o[2] + params.grasp_height_mm, params.z_min_mm)
-    grasp = np.array([o[0], o[1], z])
-    lift = grasp + np.array([0.0, 0.0, params.lift_mm])
     known = bool(object_size_mm and math.isfinite(object_size_mm))
     size = object_size_mm if known and object_size_mm else 20.0
     opening = min(params.jaw_open_mm, size + params.grasp_margin_mm)
     room = (params.jaw_open_mm - size) / 2 - params.tolerance_mm
+    at, across = o, np.zeros(3)
+    if params.fixed_jaw_mm is not None:
+        # One jaw stays: down with it ``fixed_jaw_gap_mm`` beside the object, across onto
+        # it, and the other jaw, open wide, closes onto the object where it stands.
+        u = radial(o)
+        left = np.array([-u[1], u[0], 0.0])
+        at = o + (params.fixed_jaw_mm - size / 2 - params.fixed_jaw_gap_mm) * left
+        across = (params.fixed_jaw_gap_mm - params.fixed_jaw_short_mm) * left
+        opening = params.grasp_open_mm or params.jaw_open_mm
+        room = params.fixed_jaw_gap_mm - params.tolerance_mm
+    above = np.array([at[0], at[1], max(o[2] + params.clearance_mm, arm_xyz[2])])
+    z = max(o[2] + params.grasp_height_mm, params.z_min_mm)
+    grasp = np.array([at[0], at[1], z])
+    touch = grasp + across if params.fixed_jaw_mm is not None else None
+    lift = (touch if touch is not None else grasp) + np.array([0.0, 0.0, params.lift_mm])
     straddles = known and room >= params.straddle_margin_mm
     rise = None if straddles else np.array([arm_xyz[0], arm_xyz[1], above[2]])
-    return BallisticPlan(rise, above, grasp, lift, opening)
+    return BallisticPlan(rise, above, grasp, lift, opening, touch)

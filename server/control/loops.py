@@ -571,7 +571,10 @@ class GraspLoop:
         self.rig = rig
         self.memory = memory if memory is not None else SearchMemory()
         self.vergence = vergence
-        self.params = for_arm(params or GraspParams(), rig.arm.floor_mm)
+        arm = rig.arm
+        self.params = for_arm(
+            params or GraspParams(), arm.floor_mm, arm.fixed_jaw_mm, arm.jaw_range_mm[1]
+        )
         self.estimator = estimator or make_estimator(method, self.params.stripe_length_mm, learner)
         self.features = features or FeatureParams()
         self.listener = listener
@@ -1177,8 +1180,10 @@ class GraspLoop:
         if plan.rise is not None:
             await self._move_to(plan.rise)
         await self._move_to(plan.above)
-        await self.rig.arm.set_jaw(p.jaw_open_mm)
+        await self.rig.arm.set_jaw(p.grasp_open_mm or p.jaw_open_mm)
         await self._move_to(plan.grasp)
+        if plan.touch is not None:
+            await self._move_to(plan.touch)
         await self.rig.arm.set_jaw(plan.opening_mm)
         await self.rig.arm.close_jaw()
         await self._move_to(plan.lift)
@@ -1189,7 +1194,8 @@ class GraspLoop:
         # object together), or in one view with something bright behind it, which moves the
         # blob's centroid; left behind, only the stripes are near the lifted point, a
         # stripe's half-spacing away, and the object's own blob is where it was.
-        lift_img = jac @ (plan.lift - plan.grasp)
+        grasped = plan.touch if plan.touch is not None else plan.grasp
+        lift_img = jac @ (plan.lift - grasped)
         p_img = jac @ (plan.lift - xyz)  # P's image motion from the last look to the lift
         held, behind, unseen = [], [], []
         for k, s in enumerate(SIDES):
@@ -1209,8 +1215,11 @@ class GraspLoop:
             merged = max(b.area for b in g.stripes) + 0.4 * obj_before.area
             p_lifted = g.p + p_img[2 * k : 2 * k + 2]
             # Merged with a stripe it is still rounder than a stripe; both stripes of jaws
-            # closed on nothing merge into one oblong blob there.
-            round_ = [b for b in after[s].blobs if b.elongation < elongated]
+            # closed on nothing merge into one oblong blob there. Not so on a fixed jaw's
+            # plate, whose stripes stay 36 mm apart: there an object held against the fixed
+            # jaw, right under one of them, shows as that stripe grown by its area.
+            plate = p.fixed_jaw_mm is not None
+            round_ = [b for b in after[s].blobs if plate or b.elongation < elongated]
             if _blob_near(others, lifted, radius, obj_before.area * 0.4, np.inf) or _blob_near(
                 round_, p_lifted, g.g_w, merged, np.inf
             ):
@@ -1225,5 +1234,6 @@ class GraspLoop:
             sides = " and ".join(behind or unseen)
             raise GraspError(Outcome.FAILED, f"the object was not held after the lift ({sides})")
         self.grip = Grip(
-            "", plan.grasp, xyz + displacement, size if size is not None else 2 * p.jaw_open_mm
-        )
+            "", grasped, xyz + displacement,
+            size if size is not None else 2 * p.jaw_open_mm,
+        )  # fmt: skip

@@ -12,10 +12,12 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from server.sim.scene import GripperGeometry, SceneObject
+from server.sim.scene import PIVOT_FIXED_FACE_MM, GripperGeometry, SceneObject
 
 ASSETS = Path(__file__).parent / "assets" / "graspd_rig"
 SCENE_XML = ASSETS / "scene.xml"
+PIVOT_GRIPPER_XML = ASSETS / "so101_gripper.xml"
+"""The SO-101's gripper: a fixed jaw and a moving one on a pivot (``GripperGeometry.pivot_mm``)."""
 MM = 1e-3
 
 GRIPPER_GEOMS = ("palm", "jaw_left", "jaw_right")
@@ -42,14 +44,36 @@ def _jaws(spec: mujoco.MjSpec, g: GripperGeometry) -> None:
         geom.pos = [0.0, side * half_y, -half_z]
 
 
+def _pivot_gripper_scene(scene: Path, g: GripperGeometry) -> mujoco.MjSpec:
+    """The scene with the SO-101's pivoting gripper (``PIVOT_GRIPPER_XML``) in place of the
+    parallel one; its moving jaw's pivot ``g.pivot_mm`` behind the tips."""
+    xml = scene.read_text().replace('file="gripper.xml"', f'file="{PIVOT_GRIPPER_XML.name}"')
+    spec = mujoco.MjSpec.from_string(
+        xml, include={PIVOT_GRIPPER_XML.name: PIVOT_GRIPPER_XML.read_bytes()}
+    )
+    assert g.pivot_mm is not None
+    half_len = g.jaw_length_mm * MM / 2
+    jaw = spec.body("jaw_left")
+    jaw.pos = [half_len - g.pivot_mm * MM, -PIVOT_FIXED_FACE_MM * MM, 0.0]
+    half_y, half_z = g.jaw_thickness_mm * MM / 2, g.jaw_height_mm * MM / 2
+    moving, fixed = spec.geom("jaw_left"), spec.geom("jaw_right")
+    moving.size = fixed.size = [half_len, half_y, half_z]
+    moving.pos = [g.pivot_mm * MM - half_len, half_y, -half_z]
+    fixed.pos = [0.0, -PIVOT_FIXED_FACE_MM * MM - half_y, -half_z]
+    return spec
+
+
 def build(
     objects: list[SceneObject], scene: Path = SCENE_XML, gripper: GripperGeometry | None = None
 ) -> Built:
     """The scene with a post under each raised object and each object a free body resting
     on it (placed touching its support, upright at its yaw); the jaws ``gripper``'s."""
-    spec = mujoco.MjSpec.from_file(str(scene))
-    if gripper is not None and gripper != GripperGeometry():  # the XML's own numbers, exactly
-        _jaws(spec, gripper)
+    if gripper is not None and gripper.pivot_mm is not None:
+        spec = _pivot_gripper_scene(scene, gripper)
+    else:
+        spec = mujoco.MjSpec.from_file(str(scene))
+        if gripper is not None and gripper != GripperGeometry():  # the XML's own, exactly
+            _jaws(spec, gripper)
     support = spec.find_default("support")
     world = spec.worldbody
     for i, obj in enumerate(objects):

@@ -33,6 +33,11 @@ linear in between (a joint-interpolated path bends by far less than a millimetre
 REACH_MM = (np.array([-57.0, -24.0, -18.0]), np.array([17.0, 24.0, 7.0]))
 """The box round everything of the gripper that takes contacts (palm, jaws at any
 opening) in the gripper frame, mm (assets/graspd_rig/gripper.xml)."""
+PIVOT_REACH_MM = (np.array([-57.0, -24.0, -18.0]), np.array([17.0, 42.0, 7.0]))
+"""The same for the SO-101's pivoting gripper (assets/graspd_rig/so101_gripper.xml): the
+moving jaw's tip swings out to 40 mm beyond P across the axis."""
+PIVOT_MAX_RAD = 0.7
+"""The pivoting jaw's widest angle (its joint's range), 56 mm of arc at its tip."""
 MARGIN_MM = 5.0
 """An object whose centre stays further than this from that box, plus its bounding radius
 and as far as P moves between two 20 ms samples, touches nothing in between."""
@@ -57,7 +62,7 @@ class _Pose:
     quat: np.ndarray
     rot: np.ndarray
     half: float
-    """Commanded half-opening, m."""
+    """The jaw servos' commanded target (``MujocoBackend._jaw_target``)."""
 
 
 class MujocoBackend(Backend):
@@ -76,7 +81,8 @@ class MujocoBackend(Backend):
         self._held: set[int] = set()
         self._released: set[int] = set()
         self._rest: dict[int, np.ndarray] = {}
-        self._jaw_q = (0, 0)  # qpos addresses of the jaws (set by _rebuild)
+        self._jaw_q: tuple[int, ...] = (0, 0)  # qpos addresses of the jaws (set by _rebuild)
+        self._pivot_mm: float | None = None  # the moving jaw's radius, if it pivots
         self._hand_body = 0
 
     # -- the model ---------------------------------------------------------------------------
@@ -89,12 +95,10 @@ class MujocoBackend(Backend):
 
     def _rebuild(self) -> None:
         old = self._data
-        jaws = (
-            None
-            if old is None
-            else (float(old.qpos[self._jaw_q[0]]), float(old.qpos[self._jaw_q[1]]))
-        )
+        jaws = None if old is None else tuple(float(old.qpos[a]) for a in self._jaw_q)
         self._built = build(self.objects, self.scene, self.gripper_geometry)
+        pivot = self.gripper_geometry.pivot_mm
+        self._pivot_mm = pivot
         m = self._built.model
         d = mujoco.MjData(m)
         self._data = d
@@ -102,7 +106,8 @@ class MujocoBackend(Backend):
         self._hand_q = int(m.joint("hand").qposadr[0])
         self._hand_v = int(m.joint("hand").dofadr[0])
         self._hand_body = int(m.body("hand").id)
-        self._jaw_q = (int(m.joint("jaw_left").qposadr[0]), int(m.joint("jaw_right").qposadr[0]))
+        names = ("jaw_left",) if pivot is not None else ("jaw_left", "jaw_right")
+        self._jaw_q = tuple(int(m.joint(n).qposadr[0]) for n in names)
         self._gripper_geoms = {int(m.geom(n).id): n for n in GRIPPER_GEOMS}
         self._jaw_geoms = (int(m.geom("jaw_left").id), int(m.geom("jaw_right").id))
         self._obj_of_geom = {g: i for i, g in enumerate(self._built.object_geoms)}
@@ -133,8 +138,23 @@ class MujocoBackend(Backend):
         rot = gripper_rotation(pose.yaw, pose.pitch, pose.roll)
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, rot.ravel())
-        half = min(max(jaw.commanded(t) / 2, 0.0), 16.0) * MM
-        return _Pose(np.asarray(pose.position) * MM, quat, rot, half)
+        return _Pose(np.asarray(pose.position) * MM, quat, rot, self._jaw_target(jaw.commanded(t)))
+
+    def _jaw_target(self, opening_mm: float) -> float:
+        """The jaw servos' target for an opening: each parallel jaw's half of it (m), or the
+        pivoting jaw's angle (rad: its tip's arc over the pivot's radius)."""
+        if self._pivot_mm is not None:
+            return min(max(opening_mm / self._pivot_mm, 0.0), PIVOT_MAX_RAD)
+        return min(max(opening_mm / 2, 0.0), 16.0) * MM
+
+    def _opening_mm(self) -> float:
+        """Where the jaws are (stopped on an object, or where they were sent), as the
+        gripper's servo measures it: the gap, or the pivoting jaw's arc at its tip."""
+        d = self._data
+        assert d is not None
+        if self._pivot_mm is not None:
+            return float(d.qpos[self._jaw_q[0]]) * self._pivot_mm
+        return float(d.qpos[self._jaw_q[0]] + d.qpos[self._jaw_q[1]]) / MM
 
     def _segment(self, seg: int) -> _Pose:
         """The arm at the start of 20 ms segment ``seg`` (cached until the next command)."""
@@ -155,7 +175,7 @@ class MujocoBackend(Backend):
         self._segments.clear()
         self._steps = None
 
-    def _place_gripper(self, pose: _Pose, jaws: tuple[float, float] | None = None) -> None:
+    def _place_gripper(self, pose: _Pose, jaws: tuple[float, ...] | None = None) -> None:
         """Put the hand and the jaws where the arm has them (``pose``), at rest."""
         d = self._data
         if d is None or self._gripper is None:
@@ -165,8 +185,8 @@ class MujocoBackend(Backend):
         d.qpos[self._hand_q : self._hand_q + 3] = p
         d.qpos[self._hand_q + 3 : self._hand_q + 7] = quat
         d.qvel[self._hand_v : self._hand_v + 6] = 0.0
-        left, right = jaws if jaws is not None else (half, half)
-        d.qpos[self._jaw_q[0]], d.qpos[self._jaw_q[1]] = left, right
+        for a, q in zip(self._jaw_q, jaws if jaws is not None else (half,) * 2, strict=False):
+            d.qpos[a] = q
         d.ctrl[:] = half
 
     def attach_gripper(self, joints: list[Axis], jaw: Axis, pose: PoseFn) -> None:
@@ -288,7 +308,7 @@ class MujocoBackend(Backend):
         # moves its far corner (60 mm from P) by at most half P's way, P being 120 mm or more
         # from the axis (the arm's workspace); counted as 2 x in all.
         step = 2.0 * np.linalg.norm(np.diff(p, axis=0), axis=1)  # per segment
-        lo, hi = REACH_MM
+        lo, hi = REACH_MM if self._pivot_mm is None else PIVOT_REACH_MM
         lo = np.minimum(lo, [0.0, 0.0, -self.gripper_geometry.jaw_height_mm])  # deeper jaws
         clear = np.ones(n, bool)
         for b, obj in zip(self._built.object_bodies, self.objects, strict=True):
@@ -327,7 +347,7 @@ class MujocoBackend(Backend):
         self._touching = now
         # Held: squeezed between the jaws' faces (not carried on their top edges).
         left, right = self._jaw_geoms
-        apart = float(d.qpos[self._jaw_q[0]] + d.qpos[self._jaw_q[1]]) > HELD_MIN_OPENING_M
+        apart = self._opening_mm() * MM > HELD_MIN_OPENING_M
         held = {i for (g, i) in squeezed if g == left and (right, i) in squeezed}
         held = held if apart else set()
         for i in self._held - held:  # let go
@@ -392,6 +412,6 @@ class MujocoBackend(Backend):
         with self.lock:
             if self._gripper is not None and axis is self._gripper[1]:
                 self.now()
-                _, d = self._ensure()
-                return float(d.qpos[self._jaw_q[0]] + d.qpos[self._jaw_q[1]]) / MM
+                self._ensure()
+                return self._opening_mm()
             return super().position(axis)

@@ -31,6 +31,11 @@ LABEL_GRIPPER = 5
 LABEL_OTHER = 6
 
 
+PIVOT_FIXED_FACE_MM = 16.0
+"""A pivoting gripper's fixed jaw: its inner face this far from P across the axis (P is over
+the gap's centre at a 32 mm opening)."""
+
+
 @dataclass(frozen=True)
 class GripperGeometry:
     """The jaws as built (the controller knows G_l and the commanded opening only)."""
@@ -46,6 +51,11 @@ class GripperGeometry:
     """None: each stripe on its jaw's top edge, as far apart as the jaws. A width: the
     stripes on a plate fixed to the gripper, this far apart whatever the opening (the
     SO-101's fiducial plate, docs/so101.md)."""
+    pivot_mm: float | None = None
+    """None: two parallel jaws, symmetric about P (the Movemaster's). A length: one jaw fixed
+    (on -y, its inner face ``PIVOT_FIXED_FACE_MM`` from P) and the other turning about a
+    vertical axis this far behind its tip, lying against the fixed one at angle 0 (the
+    SO-101's, 79.8 mm); its opening is then the arc its tip has swung (so101_gripper.xml)."""
 
     def off_nominal(self, length: float, spacing: float, depth: float) -> GripperGeometry:
         """The jaws as built off these nominal ones by relative errors: stripes ``length``
@@ -58,6 +68,7 @@ class GripperGeometry:
             jaw_thickness_mm=self.jaw_thickness_mm * (1 + spacing),
             jaw_height_mm=self.jaw_height_mm * (1 + depth),
             stripe_frame_mm=self.stripe_frame_mm,
+            pivot_mm=self.pivot_mm,
         )
 
 
@@ -137,17 +148,35 @@ def gripper_solids(
     fa_c = body_c + fa_dir * 95.0
     fa_rot = np.column_stack([fa_dir, r[:, 1], np.cross(fa_dir, r[:, 1])])
     out.append(box_solid(fa_c, fa_rot, (150.0, 30.0, 26.0), ARM, LABEL_OTHER))
+    jaw_size = (g.jaw_length_mm, g.jaw_thickness_mm, g.jaw_height_mm)
     for k, side in enumerate((1.0, -1.0)):
         y_jaw = side * (opening / 2 + g.jaw_thickness_mm / 2)
         jaw_c = p + r @ np.array([0.0, y_jaw, -g.jaw_height_mm / 2])
-        jaw_size = (g.jaw_length_mm, g.jaw_thickness_mm, g.jaw_height_mm)
-        out.append(box_solid(jaw_c, r, jaw_size, JAW, LABEL_GRIPPER))
+        jaw_rot = r
+        if g.pivot_mm is not None:
+            jaw_c, jaw_rot = _pivot_jaw(p, r, opening, g, moving=side > 0)
+        out.append(box_solid(jaw_c, jaw_rot, jaw_size, JAW, LABEL_GRIPPER))
         if g.stripe_frame_mm is not None:
             y_jaw = side * (g.stripe_frame_mm / 2 + g.jaw_thickness_mm / 2)
         stripe_c = p + r @ np.array([0.0, y_jaw, 0.4])
         stripe = (g.stripe_length_mm, g.stripe_width_mm, 0.8)
         out.append(box_solid(stripe_c, r, stripe, STRIPE, LABEL_STRIPE_A + k))
     return out
+
+
+def _pivot_jaw(
+    p: np.ndarray, r: np.ndarray, opening: float, g: GripperGeometry, moving: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """A pivoting gripper's jaw (``GripperGeometry.pivot_mm``): its box's centre and frame."""
+    assert g.pivot_mm is not None
+    t, half_len = g.jaw_thickness_mm, g.jaw_length_mm / 2
+    if not moving:
+        return p + r @ np.array([0.0, -PIVOT_FIXED_FACE_MM - t / 2, -g.jaw_height_mm / 2]), r
+    q = opening / g.pivot_mm  # the arc its tip swung, over its radius
+    pivot = np.array([half_len - g.pivot_mm, -PIVOT_FIXED_FACE_MM, 0.0])
+    turn = rot_z(q)
+    local = pivot + turn @ np.array([g.pivot_mm - half_len, t / 2, -g.jaw_height_mm / 2])
+    return p + r @ local, r @ turn
 
 
 def post_solid(obj: SceneObject) -> list[Solid]:

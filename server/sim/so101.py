@@ -24,6 +24,7 @@ SO-101's own pivoting jaw is not modelled in the world yet (docs/so101.md).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -36,7 +37,7 @@ from server.sim.emulators.feetech import FeetechBusEmulator
 from server.sim.emulators.feetech_servo import Servo
 from server.sim.head import HeadParams, StandPlacement, aim_angles
 from server.sim.rig import SimRig
-from server.sim.scene import GripperGeometry, SceneObject
+from server.sim.scene import SceneObject
 from server.sim.world import World
 
 BUS = "bus"
@@ -128,7 +129,14 @@ class So101Rig(SimRig):
             for side, (p, t) in HEAD_IDS.items()
         }
         self.frame = _Frame(stand_axes_mm)
-        plate = GripperGeometry(stripe_frame_mm=FIDUCIAL_FRAME_MM)
+        # The SO-101's own gripper, as built: the fiducial plate's stripes, a fixed jaw and
+        # one on a pivot (as the rig's jaws otherwise are: a trial's model errors kept).
+        plate = dataclasses.replace(
+            self.backend.gripper_geometry,
+            stripe_frame_mm=FIDUCIAL_FRAME_MM,
+            pivot_mm=self.geometry.jaw_length_mm,
+        )
+        self.backend.gripper_geometry = plate
         return World(head, self.backend, self.heads["left"], self.heads["right"], self.frame, plate)
 
     @property

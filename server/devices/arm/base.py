@@ -72,6 +72,13 @@ class ArmBase(Device):
         None if it cannot tell: the grasp's lowest target sits just above it."""
         return None
 
+    @property
+    def fixed_jaw_mm(self) -> float | None:
+        """None: the jaws close symmetric about P (a parallel gripper). A distance: one jaw
+        stays and the other closes onto it (a pivoting gripper, the SO-101's); the fixed
+        jaw's inner face is this far to the gripper's right of P (-y, facing the tips)."""
+        return None
+
     def reachable(self, x: float, y: float, z: float, pitch_deg: float = 0.0) -> tuple[bool, str]:
         """Whether ``move_to(x, y, z, pitch_deg)`` (roll 0) would be accepted, and
         why not: for plans of several moves, checked before the first is sent. An arm that

@@ -60,6 +60,10 @@ class So101Config:
     fiducial_frame_mm: float = 32.0
     """What ``jaw_mm`` tells the controller: the stripes' spacing less a stripe's width (the
     paper's G_w less the width). Fixed by the fiducial plate, whatever the opening."""
+    fixed_jaw_mm: float = 16.0
+    """The fixed jaw's inner face, this far to the gripper's right of P (the plate puts P
+    over the gap's centre at a 32 mm opening): the grasp sets the object down beside it
+    and the moving jaw closes it on (docs/so101.md)."""
 
     def __post_init__(self) -> None:
         for name in ("ids", "zero_raw", "direction"):
@@ -79,6 +83,8 @@ class So101Config:
             raise ValueError("timeouts and the poll interval must be > 0, retries >= 0")
         if self.fiducial_frame_mm <= 0:
             raise ValueError("fiducial_frame_mm must be > 0")
+        if self.fixed_jaw_mm <= 0:
+            raise ValueError("fixed_jaw_mm must be > 0")
 
     def bus(self) -> FeetechBusConfig:
         s = self.serial

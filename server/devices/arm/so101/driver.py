@@ -112,6 +112,10 @@ class So101Arm(ServoGroupDevice, ArmBase):
     def floor_mm(self) -> float:
         return self.config.workspace.z_min_mm
 
+    @property
+    def fixed_jaw_mm(self) -> float:
+        return self.config.fixed_jaw_mm
+
     def reachable(self, x: float, y: float, z: float, pitch_deg: float = 0.0) -> tuple[bool, str]:
         # The same checks as a move's, nothing sent: workspace, the nominal model's reach and
         # joint limits, each servo's own angle limits.
