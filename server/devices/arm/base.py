@@ -15,6 +15,7 @@ from __future__ import annotations
 from abc import abstractmethod
 
 from server.devices.base import CommandResult, Device
+from server.devices.errors import LimitError
 
 
 class ArmBase(Device):
@@ -81,9 +82,18 @@ class ArmBase(Device):
 
     def reachable(self, x: float, y: float, z: float, pitch_deg: float = 0.0) -> tuple[bool, str]:
         """Whether ``move_to(x, y, z, pitch_deg)`` (roll 0) would be accepted, and
-        why not: for plans of several moves, checked before the first is sent. An arm that
-        cannot tell says yes; its moves are still checked as they go."""
+        why not: for plans of several moves, checked before the first is sent, by the
+        same checks as a move's (``_check_target``), nothing sent."""
+        target = {"x_mm": x, "y_mm": y, "z_mm": z, "pitch_deg": pitch_deg, "roll_deg": 0.0}
+        try:
+            self._check_target(target)
+        except LimitError as e:
+            return False, str(e)
         return True, "ok"
+
+    def _check_target(self, target: dict[str, float]) -> None:
+        """Raise ``LimitError`` if a move to this pose (``x_mm`` ... ``roll_deg``) would be
+        refused. An arm that cannot tell accepts it here; its moves are still checked."""
 
     def _result(
         self,

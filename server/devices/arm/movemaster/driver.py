@@ -232,13 +232,8 @@ class MovemasterArm(ArmBase):
     def floor_mm(self) -> float:
         return self.config.workspace.z_min_mm
 
-    def reachable(self, x: float, y: float, z: float, pitch_deg: float = 0.0) -> tuple[bool, str]:
-        target = {"x_mm": x, "y_mm": y, "z_mm": z, "pitch_deg": pitch_deg, "roll_deg": 0.0}
-        try:
-            self._check_workspace(target)
-        except LimitError as e:
-            return False, str(e)
-        return True, "ok"
+    def _check_target(self, target: dict[str, float]) -> None:
+        self._check_workspace(target)
 
     # -- the exchanges ------------------------------------------------------------------------
 

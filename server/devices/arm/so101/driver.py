@@ -116,15 +116,9 @@ class So101Arm(ServoGroupDevice, ArmBase):
     def fixed_jaw_mm(self) -> float:
         return self.config.fixed_jaw_mm
 
-    def reachable(self, x: float, y: float, z: float, pitch_deg: float = 0.0) -> tuple[bool, str]:
-        # The same checks as a move's, nothing sent: workspace, the nominal model's reach and
-        # joint limits, each servo's own angle limits.
-        target = {"x_mm": x, "y_mm": y, "z_mm": z, "pitch_deg": pitch_deg, "roll_deg": 0.0}
-        try:
-            self._arm_goals(target)
-        except LimitError as e:
-            return False, str(e)
-        return True, "ok"
+    def _check_target(self, target: dict[str, float]) -> None:
+        # Workspace, the nominal model's reach and joint limits, each servo's own limits.
+        self._arm_goals(target)
 
     # -- ArmBase motion ---------------------------------------------------------------------
 
