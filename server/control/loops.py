@@ -590,9 +590,9 @@ class GraspLoop:
         self._swept = False
         """The search's sweep moved the arm: hand the gripper over near the object."""
         self._peeked = False
+        """Whether the last watched move lasted long enough for frames on the way."""
         self._tilt_deg: float | None = None
         """The gripper's commanded pitch (``_pitch_deg``); None until first asked."""
-        """Whether the last watched move lasted long enough for frames on the way."""
 
     def _emit(self, event: GraspEvent) -> None:
         if self.listener is not None:
