@@ -42,7 +42,7 @@ def affine_camera(
     scaled onto the image by the 2-D Procrustes fit of the model's x and y columns to the
     measured ones, which absorbs the unknown roll and scale.
 
-    ``pitch``: the gripper's axis' elevation as the arm reports it (0 level). The stripes
+    ``pitch``: the gripper's axis' elevation as commanded (0 level). The stripes
     then lie along the tilted axis: their image is cos·(horizontal heading) + sin·z, so the
     heading's column is that less the z column's part, fitted with it (a few rounds: the z
     column's fit depends on the x and y columns, so the two are fitted in turn)."""

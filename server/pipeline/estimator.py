@@ -33,8 +33,8 @@ class StereoObservation:
     jaw_mm: float
     """G_w: the commanded jaw opening."""
     gripper_pitch: float = 0.0
-    """Elevation of the gripper's axis from the arm's own report, radians (0 level): the
-    pitch it was commanded, which an uncalibrated arm's zeros make only nominal."""
+    """Elevation of the gripper's axis as the grasp commanded it, radians (0 level, negative
+    down); an uncalibrated arm's zeros make it only nominal."""
 
     def complete(self) -> bool:
         return all(f.gripper is not None and f.obj is not None for f in (self.left, self.right))
