@@ -76,7 +76,7 @@ def test_with_a_fixed_jaw_the_grasp_goes_down_beside_the_object_then_across_onto
         face = float((p - o) @ left) - 16.0
         return -7.5 - face
 
-    assert plan.opening_mm == 50.0  # down with the moving jaw open wide
+    assert plan.open_mm == plan.opening_mm == 50.0  # down with the moving jaw open wide
     assert fixed_face_gap(plan.grasp) == pytest.approx(params.fixed_jaw_gap_mm)
     assert plan.touch is not None
     assert fixed_face_gap(plan.touch) == pytest.approx(params.fixed_jaw_short_mm)
@@ -84,5 +84,6 @@ def test_with_a_fixed_jaw_the_grasp_goes_down_beside_the_object_then_across_onto
     np.testing.assert_allclose(plan.lift[:2], plan.touch[:2])
     # A parallel gripper's plan is as it was: no move across, closed round O.
     plain = ballistic_plan(arm, o - arm, 15.0, GraspParams())
-    assert plain.touch is None
+    assert plain.touch is None and plain.open_mm == GraspParams().jaw_open_mm
+    np.testing.assert_allclose(plain.closes_at, plain.grasp)
     np.testing.assert_allclose(plain.grasp[:2], o[:2])

@@ -258,9 +258,16 @@ class BallisticPlan:
     opening_mm: float
     """Jaw opening before closing: the object's size plus the margin (with a fixed jaw, as
     wide as they went down: the moving jaw then closes the object onto the fixed one)."""
+    open_mm: float
+    """How wide the jaws open over the object, before going down (``grasp_open_mm``)."""
     touch: np.ndarray | None = None
     """With a fixed jaw: P after the move across from ``grasp`` that brings the fixed jaw
     against the object, before the moving one closes; None with parallel jaws."""
+
+    @property
+    def closes_at(self) -> np.ndarray:
+        """P where the jaws close: ``touch`` with a fixed jaw, else ``grasp``."""
+        return self.touch if self.touch is not None else self.grasp
 
 
 def ballistic_plan(
@@ -271,6 +278,7 @@ def ballistic_plan(
     o = arm_xyz + displacement
     known = bool(object_size_mm and math.isfinite(object_size_mm))
     size = object_size_mm if known and object_size_mm else 20.0
+    wide = params.grasp_open_mm or params.jaw_open_mm
     opening = min(params.jaw_open_mm, size + params.grasp_margin_mm)
     room = (params.jaw_open_mm - size) / 2 - params.tolerance_mm
     at, across = o, np.zeros(3)
@@ -281,13 +289,13 @@ def ballistic_plan(
         left = np.array([-u[1], u[0], 0.0])
         at = o + (params.fixed_jaw_mm - size / 2 - params.fixed_jaw_gap_mm) * left
         across = (params.fixed_jaw_gap_mm - params.fixed_jaw_short_mm) * left
-        opening = params.grasp_open_mm or params.jaw_open_mm
+        opening = wide
         room = params.fixed_jaw_gap_mm - params.tolerance_mm
     above = np.array([at[0], at[1], max(o[2] + params.clearance_mm, arm_xyz[2])])
     z = max(o[2] + params.grasp_height_mm, params.z_min_mm)
     grasp = np.array([at[0], at[1], z])
     touch = grasp + across if params.fixed_jaw_mm is not None else None
-    lift = (touch if touch is not None else grasp) + np.array([0.0, 0.0, params.lift_mm])
     straddles = known and room >= params.straddle_margin_mm
     rise = None if straddles else np.array([arm_xyz[0], arm_xyz[1], above[2]])
-    return BallisticPlan(rise, above, grasp, lift, opening, touch)
+    lift = (grasp if touch is None else touch) + np.array([0.0, 0.0, params.lift_mm])
+    return BallisticPlan(rise, above, grasp, lift, opening, wide, touch)

@@ -683,19 +683,21 @@ class GraspLoop:
         except LimitError as e:
             await self._tilted(xyz, e)
 
-    def _reachable(self, xyz: np.ndarray) -> bool:
-        """Whether the arm would take P to ``xyz`` with the gripper's pitch as it is."""
+    def _reachable(self, xyz: np.ndarray, pitch_deg: float | None = None) -> bool:
+        """Whether the arm would take P to ``xyz`` with the gripper at ``pitch_deg`` (None:
+        its pitch as it is)."""
         x, y, z = (float(c) for c in xyz)
-        return self.rig.arm.reachable(x, y, z, pitch_deg=self._pitch_deg())[0]
+        pitch = self._pitch_deg() if pitch_deg is None else pitch_deg
+        return self.rig.arm.reachable(x, y, z, pitch_deg=pitch)[0]
 
     async def _tilted(self, xyz: np.ndarray, refused: LimitError) -> None:
         """P to ``xyz``, which the arm refused with the gripper as it is, with the gripper
         tilted further down (``TILT_DEG``) where that is within reach; else unreachable."""
         now = self._pitch_deg()
-        x, y, z = (float(c) for c in xyz)
         for pitch in TILT_DEG:
-            if pitch < now - 0.5 and self.rig.arm.reachable(x, y, z, pitch_deg=pitch)[0]:
+            if pitch < now - 0.5 and self._reachable(xyz, pitch):
                 log.info("event=tilted pitch_deg=%.0f to=%s", pitch, np.round(xyz, 1))
+                x, y, z = (float(c) for c in xyz)
                 try:
                     await self.rig.arm.move_to(x, y, z, pitch_deg=pitch)
                 except LimitError as e:
@@ -1180,7 +1182,7 @@ class GraspLoop:
         if plan.rise is not None:
             await self._move_to(plan.rise)
         await self._move_to(plan.above)
-        await self.rig.arm.set_jaw(p.grasp_open_mm or p.jaw_open_mm)
+        await self.rig.arm.set_jaw(plan.open_mm)
         await self._move_to(plan.grasp)
         if plan.touch is not None:
             await self._move_to(plan.touch)
@@ -1194,8 +1196,7 @@ class GraspLoop:
         # object together), or in one view with something bright behind it, which moves the
         # blob's centroid; left behind, only the stripes are near the lifted point, a
         # stripe's half-spacing away, and the object's own blob is where it was.
-        grasped = plan.touch if plan.touch is not None else plan.grasp
-        lift_img = jac @ (plan.lift - grasped)
+        lift_img = jac @ (plan.lift - plan.closes_at)
         p_img = jac @ (plan.lift - xyz)  # P's image motion from the last look to the lift
         held, behind, unseen = [], [], []
         for k, s in enumerate(SIDES):
@@ -1234,6 +1235,6 @@ class GraspLoop:
             sides = " and ".join(behind or unseen)
             raise GraspError(Outcome.FAILED, f"the object was not held after the lift ({sides})")
         self.grip = Grip(
-            "", grasped, xyz + displacement,
+            "", plan.closes_at, xyz + displacement,
             size if size is not None else 2 * p.jaw_open_mm,
         )  # fmt: skip
